@@ -7,6 +7,9 @@ world and the service in its ``sitl`` profile, on forwarded mocap with Motive-li
     herding    the thesis experiment, N seeds: outcome, RMS, untargeted sheets' largest displacement;
                peer: the same missions flown against the project's simulated vehicle (``herd demo``'s)
     hold       a hover point held in offboard: error RMS (truth - setpoint); goal 5 cm
+    tracking   a moving setpoint as the herding law sends it (a 0.5 m, 4 s sine across the arena, position
+               with velocity feed-forward, acceleration folded in at MPC_XY_VEL_P_ACC): error RMS, gain and
+               delay of the response, the residual; peer: the project's simulated vehicle (sim/quadrotor.py)
     takeoff    MIS_TAKEOFF_ALT = 1 m: when and where PX4 leaves TAKEOFF, the height after
     loss       ``herd serve`` SIGKILLed mid-herding: PX4's modes, time to land, highest point;
                with the lab's failsafe parameters and, for comparison, with PX4's defaults
@@ -41,7 +44,7 @@ from support.px4 import (  # noqa: E402
 )
 
 PX4_FAILSAFE_DEFAULTS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "NAV_RCL_ACT": 2, "COM_RCL_EXCEPT": 0}
-MEASURES = ("takeoff", "hold", "loss", "herding")
+MEASURES = ("takeoff", "hold", "tracking", "loss", "herding")
 GOALS = {"rms_m": 0.12, "sheet_m": 0.02, "hold_rms_m": 0.05, "land_s": 5.0, "climb_m": 0.3}
 
 
@@ -129,23 +132,121 @@ def hold(installation: Path, work: Path) -> bool:
     return good
 
 
+TRACK_AMPLITUDE_M, TRACK_PERIOD_S = 0.5, 4.0  # 0.79 m/s and 1.2 m/s^2 at most: a herding bend's
+TRACK_LEAD_S, TRACK_MEASURE_S = 2.0, 12.0  # hold the centre, then three periods measured after the first
+
+
+def sine_setpoint(t_s: float, centre_ned: np.ndarray, velocity_gain_1_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The tracking probe's setpoint at ``t_s``: east offset A sin(w t) after the lead-in, with the herding
+    law's feed-forward (velocity plus acceleration / K_v, gcs.controller)."""
+    w = 2.0 * np.pi / TRACK_PERIOD_S
+    t = max(t_s - TRACK_LEAD_S, 0.0)
+    started = t_s > TRACK_LEAD_S
+    east = TRACK_AMPLITUDE_M * np.sin(w * t)
+    v = TRACK_AMPLITUDE_M * w * np.cos(w * t) if started else 0.0
+    a = -TRACK_AMPLITUDE_M * w * w * np.sin(w * t)
+    return centre_ned + [0.0, east, 0.0], np.array([0.0, v + a / velocity_gain_1_s, 0.0])
+
+
+def fit_response(t_s: np.ndarray, east_m: np.ndarray, north_m: np.ndarray, centre_ned: np.ndarray) -> dict[str, float]:
+    """How the vehicle followed the sine, from its true east offset over the measured window: the error
+    RMS against the setpoint, the gain and delay of the fitted sine, what the fit leaves, and the
+    cross-track (north) wander."""
+    w = 2.0 * np.pi / TRACK_PERIOD_S
+    tt = t_s - TRACK_LEAD_S
+    y = east_m - centre_ned[1]
+    basis = np.column_stack([np.sin(w * tt), np.cos(w * tt), np.ones_like(tt)])
+    coef = np.linalg.lstsq(basis, y, rcond=None)[0]
+    a, b = coef[0], coef[1]
+    setpoint = TRACK_AMPLITUDE_M * np.sin(w * tt)
+    return {"error_rms_m": float(np.sqrt(np.mean((y - setpoint) ** 2))),
+            "gain": float(np.hypot(a, b)) / TRACK_AMPLITUDE_M,
+            "delay_s": float(np.arctan2(-b, a)) / w,
+            "residual_m": float(np.std(y - basis @ coef)),
+            "cross_rms_m": float(np.std(north_m - centre_ned[0]))}
+
+
+def _tracking_peer() -> dict[str, float]:
+    """The probe flown by the project's simulated vehicle (its cascade at 250 Hz, setpoints at 50 Hz)."""
+    from sim.quadrotor import Quadrotor, QuadrotorParams, Setpoint
+
+    params = QuadrotorParams()
+    centre = np.array([0.0, 0.0, -1.0])
+    vehicle = Quadrotor(params, position_ned=centre)
+    vehicle.hover()
+    samples = []
+    for k in range(int((TRACK_LEAD_S + TRACK_MEASURE_S + 2.0) * 50)):
+        t = k / 50.0
+        position, velocity = sine_setpoint(t, centre, params.vel_gain_xy_1_s)
+        for _ in range(5):
+            vehicle.step(0.004, Setpoint(position, velocity), armed=True)
+        samples.append((t + 0.02, *vehicle.position_ned[:2]))
+    s = np.array([row for row in samples if row[0] >= TRACK_LEAD_S + 2.0])
+    return fit_response(s[:, 0], s[:, 2], s[:, 1], centre)
+
+
+def tracking(installation: Path, work: Path) -> bool:
+    from support.px4 import TruthRecorder
+
+    async def flight():
+        stack = await Px4Stack(installation, work / "tracking").start()
+        try:
+            return await stack.service.control.call(probe, stack)  # the link lives on the control loop
+        finally:
+            await stack.stop()
+
+    async def probe(stack):
+        link = stack.service.link
+        velocity_gain = await link.float_parameter("MPC_XY_VEL_P_ACC")
+        await link.arm()
+        await link.takeoff(1.0)
+        await asyncio.sleep(10.0)
+        centre = np.array([stack.herder_start_ned[0], stack.herder_start_ned[1], -1.0])
+        await link.start_offboard(centre)
+        period = 1.0 / link.settings.setpoint_rate_hz
+        recorder = TruthRecorder(stack, rate_hz=100.0)
+        async with recorder:
+            t0 = time.monotonic()
+            while (t := time.monotonic() - t0) < TRACK_LEAD_S + TRACK_MEASURE_S + 2.0:
+                link.send_setpoint(*sine_setpoint(t, centre, velocity_gain))
+                await asyncio.sleep(period)
+        await link.stop_offboard()
+        await link.land()
+        s = np.array([(x.t_s - t0, *x.position_ned[:2]) for x in recorder.samples if x.t_s - t0 >= TRACK_LEAD_S + 2.0])
+        return fit_response(s[:, 0], s[:, 2], s[:, 1], centre), velocity_gain, stack.real_time_factor
+
+    fit, velocity_gain, rtf = run_in_private_netns(flight)
+    peer = _tracking_peer()
+
+    def line(f):
+        return (f"error RMS {f['error_rms_m'] * 100:.1f} cm, gain {f['gain']:.3f}, delay {f['delay_s'] * 1000:.0f} ms, "
+                f"residual {f['residual_m'] * 100:.1f} cm, cross-track {f['cross_rms_m'] * 100:.1f} cm")
+    print(f"tracking a {TRACK_AMPLITUDE_M} m, {TRACK_PERIOD_S:g} s sine (the herding law's feed-forward, "
+          f"K_v {velocity_gain:g}), PX4 real time x{rtf:.2f}:\n  PX4:  {line(fit)}\n  peer, the project's "
+          f"simulated vehicle: {line(peer)}\n  PX4 / peer error RMS {fit['error_rms_m'] / peer['error_rms_m']:.2f}")
+    return True
+
+
 def takeoff(installation: Path, work: Path) -> bool:
     from support.px4 import TruthRecorder
 
     async def flight():
         stack = await Px4Stack(installation, work / "takeoff").start()
         try:
-            link = stack.service.link
-            recorder = TruthRecorder(stack)
-            async with recorder:
-                await link.arm()
-                t0 = time.monotonic()
-                await link.takeoff(1.0)
-                await asyncio.sleep(15.0)
-            await link.land()
-            return recorder, t0
+            return await stack.service.control.call(climb_to_1_m, stack)  # the link lives on the control loop
         finally:
             await stack.stop()
+
+    async def climb_to_1_m(stack):
+        link = stack.service.link
+        recorder = TruthRecorder(stack)
+        async with recorder:
+            await link.arm()
+            t0 = time.monotonic()
+            await link.takeoff(1.0)
+            await asyncio.sleep(15.0)
+        await link.land()
+        return recorder, t0
     recorder, t0 = run_in_private_netns(flight)
     changes = recorder.mode_changes(t0)
     climb = next((i for i, s in enumerate(changes) if s.mode == "TAKEOFF"), None)
@@ -209,6 +310,8 @@ def main() -> int:
             ok &= takeoff(installation, work)
         if "hold" in args.what:
             ok &= hold(installation, work)
+        if "tracking" in args.what:
+            ok &= tracking(installation, work)
         if "loss" in args.what:
             ok &= loss(installation, work, {}, "lab parameters", check=True)
             loss(installation, work, PX4_FAILSAFE_DEFAULTS, "PX4's default failsafe parameters", check=False)

@@ -409,8 +409,10 @@ class HerdingController:
         assert route_xy is not None and route_s is not None
         here_s = _project_on_polyline(h, route_xy, route_s)
         length = route_s[-1]
-        # Brake to stop at the goal: v <= sqrt(2 a (L - s)).
-        speed = min(g.approach_speed_m_s, math.sqrt(2.0 * g.approach_acc_m_s2 * max(length - progress, 0.0)))
+        # Brake to stop at the goal, v <= sqrt(2 a (L - s)), and into every bend: the vehicle lags its setpoint,
+        # and a route turned at full speed round a keep-out disk overshot its corner 0.25 m towards a sheet.
+        speed = min(g.approach_speed_m_s, math.sqrt(2.0 * g.approach_acc_m_s2 * max(length - progress, 0.0)),
+                    _bend_speed_limit(route_xy, route_s, progress, g.approach_speed_m_s, g.approach_acc_m_s2))
         progress = min(progress + speed * dt, here_s + g.route_leash_m, length)
         (px, py), (tx, ty) = _polyline_at(route_xy, route_s, progress)
         x, y, vx, vy = filter_setpoint_xy(px, py, tx * speed, ty * speed, _disks(centres, self.keep_out_m))
@@ -605,6 +607,28 @@ def _distance_to_polyline(point: XY, vertices: Sequence[XY]) -> float:
     if len(vertices) == 1:
         return math.hypot(point[0] - vertices[0][0], point[1] - vertices[0][1])
     return math.sqrt(min(_segment_foot(point, vertices[k], vertices[k + 1])[2] for k in range(len(vertices) - 1)))
+
+
+BEND_MIN_SPEED_M_S = 0.15  # the slowest a route's bend is taken (a right angle or sharper)
+
+
+def _bend_speed_limit(vertices: Sequence[XY], s_m: Sequence[float], at_s_m: float, speed_m_s: float,
+                      acc_m_s2: float) -> float:
+    """The fastest the setpoint may run at ``at_s_m`` and still brake into each bend ahead to
+    ``speed_m_s cos(turn)`` (at least :data:`BEND_MIN_SPEED_M_S`): sqrt(v_bend^2 + 2 a d)."""
+    limit = speed_m_s
+    for k in range(1, len(vertices) - 1):
+        ahead = s_m[k] - at_s_m
+        if ahead < 0.0:
+            continue
+        (ax, ay), (bx, by), (cx, cy) = vertices[k - 1], vertices[k], vertices[k + 1]
+        n1, n2 = math.hypot(bx - ax, by - ay), math.hypot(cx - bx, cy - by)
+        if n1 <= 0.0 or n2 <= 0.0:
+            continue
+        cos_turn = ((bx - ax) * (cx - bx) + (by - ay) * (cy - by)) / (n1 * n2)
+        bend = max(speed_m_s * cos_turn, BEND_MIN_SPEED_M_S)
+        limit = min(limit, math.sqrt(bend * bend + 2.0 * acc_m_s2 * ahead))
+    return limit
 
 
 def _polyline_at(vertices: Sequence[XY], s_m: Sequence[float], at_s_m: float) -> tuple[XY, XY]:

@@ -129,8 +129,8 @@ def _grid_route(start: np.ndarray, goal: np.ndarray, disks: list[Disk], bounds: 
         row = min(max(int((p[1] - bounds.y_min_m) / resolution_m), 0), n_rows - 1)
         return row, col
 
-    s, g = cell(start), cell(goal)
-    # The end cells may touch a rim that the end points themselves keep: let the search use them.
+    s, g = (_end_cell(p, cell(p), cost, xs, ys, disks) for p in (start, goal))
+    # An end point's own cell may touch a rim that the point itself keeps: the search may use it.
     cost[s] = cost[g] = 1.0
     try:
         found = search.astar(cost, s, g)
@@ -139,8 +139,35 @@ def _grid_route(start: np.ndarray, goal: np.ndarray, disks: list[Disk], bounds: 
                                         f"({goal[0]:.2f}, {goal[1]:.2f}) m that keeps out of every sheet's "
                                         f"keep-out: {exc.message}") from None
     centres = np.column_stack((xs[found.cells[:, 1]], ys[found.cells[:, 0]]))
-    centres[0], centres[-1] = start, goal
-    return centres
+    head = [] if s == cell(start) else [start]  # an own cell's centre is replaced by the point, a neighbour's kept
+    tail = [] if g == cell(goal) else [goal]
+    if not head:
+        centres[0] = start
+    if not tail:
+        centres[-1] = goal
+    return np.vstack((*head, centres, *tail))
+
+
+def _end_cell(point: np.ndarray, own: tuple[int, int], cost: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+              disks: list[Disk], reach_cells: int = 4) -> tuple[int, int]:
+    """The grid cell a route end joins the search at: its own cell when that is free, else the nearest free
+    cell within ``reach_cells`` whose centre the point sees along a segment clear of every disk.
+
+    A point just outside a rim (the waiting point behind the target keeps 0.02 m) lies in the band of cells
+    blocked conservatively around the disk; freeing its own cell alone can leave that cell walled in (no
+    8-connected move out without cutting a blocked corner), and the search then finds no route at all."""
+    row, col = own
+    if np.isfinite(cost[row, col]):
+        return own
+    best: tuple[float, tuple[int, int]] | None = None
+    for r in range(max(row - reach_cells, 0), min(row + reach_cells + 1, cost.shape[0])):
+        for c in range(max(col - reach_cells, 0), min(col + reach_cells + 1, cost.shape[1])):
+            if not np.isfinite(cost[r, c]):
+                continue
+            gap = math.hypot(xs[c] - point[0], ys[r] - point[1])
+            if (best is None or gap < best[0]) and segment_clear(point, (xs[c], ys[r]), disks):
+                best = (gap, (r, c))
+    return own if best is None else best[1]
 
 
 def _shortcut(nodes: np.ndarray, disks: list[Disk]) -> np.ndarray:

@@ -323,6 +323,33 @@ def test_approach_from_in_front_goes_round_the_target_never_over_it():
     assert np.linalg.norm(before_creep - START, axis=1).min() >= g.approach_far_m - 0.02 - 1e-6
 
 
+def test_the_approach_brakes_into_each_bend_of_its_route():
+    # The vehicle lags its setpoint: a route turned at full speed round the target's disk overshot its
+    # corner by 0.25 m towards a sheet (generated layout standard-1022).
+    ctl = controller()
+    g = ctl.gains
+    state = ctl.initial_approach_state()
+    herder = START + 1.0 * EAST  # in front: the route goes round the target's disk, bend after bend
+    arrivals = []  # (speed along the route, the bend's cos) on the last tick before each bend
+    for k in range(1500):
+        before = state.route.progress_s_m
+        state, cmd = ctl.approach(state, DT_S * k, herder, START)
+        if cmd.phase == "creep":
+            break
+        route = state.route
+        vertices, s_m = np.array(route.route_xy), route.route_s_m
+        for j in range(1, len(vertices) - 1):
+            if before < s_m[j] - 1e-9 and route.progress_s_m >= s_m[j] - 0.03:
+                cos_turn = float(unit(vertices[j] - vertices[j - 1]) @ unit(vertices[j + 1] - vertices[j]))
+                arrivals.append(((route.progress_s_m - before) / DT_S, cos_turn))
+        herder = cmd.position_ned[:2]
+    assert cmd.phase == "creep"
+    assert len(arrivals) >= 3, "the route round the target has bends"
+    for speed, cos_turn in arrivals:
+        assert speed <= max(g.approach_speed_m_s * cos_turn, 0.15) + 0.06
+    assert min(speed for speed, _ in arrivals) < g.approach_speed_m_s - 0.1
+
+
 def test_approach_keeps_out_of_untargeted_sheets_all_the_way():
     ctl = controller()
     sheet = START - np.array([0.0, 2.0]) + np.array([0.2, 0.0])  # right on the straight line in

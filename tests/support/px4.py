@@ -368,6 +368,14 @@ async def hold_position(stack: Px4Stack, height_m: float = 1.0, settle_s: float 
     leaves offboard (PX4 holds), lands after ``hold_before_land_s``, and measures where PX4 went meanwhile.
     """
     assert stack.service is not None
+    # The vehicle link lives on the service's control loop (gcs.control_loop): the flight runs there.
+    return await stack.service.control.call(_hold_position, stack, height_m, settle_s, measure_s,
+                                            hold_before_land_s)
+
+
+async def _hold_position(stack: Px4Stack, height_m: float, settle_s: float, measure_s: float,
+                         hold_before_land_s: float) -> HoldResult:
+    assert stack.service is not None
     link = stack.service.link
     await link.arm()
     await link.takeoff(height_m)
