@@ -132,6 +132,7 @@ class RouteState(NamedTuple):
     progress_s_m: float = 0.0  # where the setpoint is along the route
     goal_xy: XY | None = None  # the goal the route was planned to
     time_s: float | None = None
+    speed_m_s: float = 0.0  # the setpoint's speed along the route at the last tick (kept across re-plans)
 
 
 class ApproachState(NamedTuple):
@@ -411,12 +412,18 @@ class HerdingController:
         length = route_s[-1]
         # Brake to stop at the goal, v <= sqrt(2 a (L - s)), and into every bend: the vehicle lags its setpoint,
         # and a route turned at full speed round a keep-out disk overshot its corner 0.25 m towards a sheet.
+        # It speeds up no faster than it brakes, and the feed-forward carries the change of speed (acceleration
+        # over K_v, as the herding law's does): without it the vehicle, braking late, overshot the waiting
+        # point 0.3 m towards a sheet.
         speed = min(g.approach_speed_m_s, math.sqrt(2.0 * g.approach_acc_m_s2 * max(length - progress, 0.0)),
-                    _bend_speed_limit(route_xy, route_s, progress, g.approach_speed_m_s, g.approach_acc_m_s2))
+                    _bend_speed_limit(route_xy, route_s, progress, g.approach_speed_m_s, g.approach_acc_m_s2),
+                    state.speed_m_s + g.approach_acc_m_s2 * dt)
         progress = min(progress + speed * dt, here_s + g.route_leash_m, length)
         (px, py), (tx, ty) = _polyline_at(route_xy, route_s, progress)
-        x, y, vx, vy = filter_setpoint_xy(px, py, tx * speed, ty * speed, _disks(centres, self.keep_out_m))
-        new_state = RouteState(route_xy, route_s, progress, goal, t_s)
+        along_acc = (speed - state.speed_m_s) / dt if dt > 0.0 else 0.0
+        feedforward = max(speed + along_acc / g.vehicle_velocity_gain_1_s, 0.0)
+        x, y, vx, vy = filter_setpoint_xy(px, py, tx * feedforward, ty * feedforward, _disks(centres, self.keep_out_m))
+        new_state = RouteState(route_xy, route_s, progress, goal, t_s, speed)
         return new_state, self._command(x, y, vx, vy, "arrived" if progress >= length - 1e-9 else "transit")
 
     def approach_setpoint(self, herder_xy, target_xy, obstacles_xy=()) -> ApproachCommand:
