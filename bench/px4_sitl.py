@@ -185,15 +185,20 @@ def _tracking_peer() -> dict[str, float]:
     return fit_response(s[:, 0], s[:, 2], s[:, 1], centre)
 
 
-def tracking(installation: Path, work: Path) -> bool:
-    from support.px4 import TruthRecorder
-
+def _flight_on_control_loop(installation: Path, work_dir: Path, body):
+    """PX4, the world and the service in a private network namespace; ``body(stack)`` run on the service's
+    control loop (where the vehicle link lives); what it returned."""
     async def flight():
-        stack = await Px4Stack(installation, work / "tracking").start()
+        stack = await Px4Stack(installation, work_dir).start()
         try:
-            return await stack.service.control.call(probe, stack)  # the link lives on the control loop
+            return await stack.service.control.call(body, stack)
         finally:
             await stack.stop()
+    return run_in_private_netns(flight)
+
+
+def tracking(installation: Path, work: Path) -> bool:
+    from support.px4 import TruthRecorder
 
     async def probe(stack):
         link = stack.service.link
@@ -215,7 +220,7 @@ def tracking(installation: Path, work: Path) -> bool:
         s = np.array([(x.t_s - t0, *x.position_ned[:2]) for x in recorder.samples if x.t_s - t0 >= TRACK_LEAD_S + 2.0])
         return fit_response(s[:, 0], s[:, 2], s[:, 1], centre), velocity_gain, stack.real_time_factor
 
-    fit, velocity_gain, rtf = run_in_private_netns(flight)
+    fit, velocity_gain, rtf = _flight_on_control_loop(installation, work / "tracking", probe)
     peer = _tracking_peer()
 
     def line(f):
@@ -230,13 +235,6 @@ def tracking(installation: Path, work: Path) -> bool:
 def takeoff(installation: Path, work: Path) -> bool:
     from support.px4 import TruthRecorder
 
-    async def flight():
-        stack = await Px4Stack(installation, work / "takeoff").start()
-        try:
-            return await stack.service.control.call(climb_to_1_m, stack)  # the link lives on the control loop
-        finally:
-            await stack.stop()
-
     async def climb_to_1_m(stack):
         link = stack.service.link
         recorder = TruthRecorder(stack)
@@ -247,7 +245,7 @@ def takeoff(installation: Path, work: Path) -> bool:
             await asyncio.sleep(15.0)
         await link.land()
         return recorder, t0
-    recorder, t0 = run_in_private_netns(flight)
+    recorder, t0 = _flight_on_control_loop(installation, work / "takeoff", climb_to_1_m)
     changes = recorder.mode_changes(t0)
     climb = next((i for i, s in enumerate(changes) if s.mode == "TAKEOFF"), None)
     hold = None if climb is None else next((s for s in changes[climb:] if s.mode == "HOLD"), None)
