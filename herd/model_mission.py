@@ -29,7 +29,8 @@ is the start of the trajectory; ``time_s`` runs from the take-off):
    controller's :meth:`~gcs.controller.HerdingController.approach` (a route around every
    sheet to the waiting point, then the creep in); herding starts when
    :meth:`~gcs.controller.HerdingController.ready_to_herd` holds, or never:
-   ``outcome = "approach_timeout"`` after ``approach_timeout_s``;
+   ``outcome = "approach_timeout"`` after ``approach_timeout_s`` (default: the live mission's
+   ``timings.positioning_timeout_s``);
 3. herding: the controller's ``update`` at the control rate, until
    - ``complete``: the trajectory is over (``t >= T``) and the target is within the
      goal tolerance,
@@ -280,7 +281,7 @@ def fly_model_mission(
     herder_start_ne=None,
     start_behind_m: float = 1.0,
     landing_ne=None,
-    approach_timeout_s: float = 10.0,
+    approach_timeout_s: float | None = None,
     timeout_s: float | None = None,
     dt_s: float = 0.002,
     control_rate_hz: float = 50.0,
@@ -297,6 +298,8 @@ def fly_model_mission(
     gains = gains or ControllerGains()
     timings = timings or MissionTimings()
     link = link or DEFAULT_LINK
+    if approach_timeout_s is None:  # the live mission's rule: a long route round the sheets is not a failure
+        approach_timeout_s = timings.positioning_timeout_s
     draw = physics_draw(physics, seed, scenario)
     px4 = {p.name: float(p.default) for p in vehicle_param_table(draw.quadrotor)}
     T = trajectory.duration_s
