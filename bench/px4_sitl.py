@@ -111,13 +111,9 @@ def _peer_rms(seeds: list[int], work: Path) -> list[float]:
 
 
 def hold(installation: Path, work: Path) -> bool:
-    async def flight():
-        stack = await Px4Stack(installation, work / "hold").start()
-        try:
-            return await hold_position(stack), stack.real_time_factor
-        finally:
-            await stack.stop()
-    held, rtf = run_in_private_netns(flight)
+    async def measure(stack):
+        return await hold_position(stack), stack.real_time_factor
+    held, rtf = _flight_on_control_loop(installation, work / "hold", measure)
     errors, setpoint = held.errors, held.setpoint
     rms_axes = np.sqrt((errors ** 2).mean(axis=0))
     rms_h = float(np.sqrt((errors[:, :2] ** 2).sum(axis=1).mean()))
@@ -133,7 +129,10 @@ def hold(installation: Path, work: Path) -> bool:
 
 
 TRACK_AMPLITUDE_M, TRACK_PERIOD_S = 0.5, 4.0  # 0.79 m/s and 1.2 m/s^2 at most: a herding bend's
-TRACK_LEAD_S, TRACK_MEASURE_S = 2.0, 12.0  # hold the centre, then three periods measured after the first
+TRACK_LEAD_S = 2.0  # the centre held before the sine starts
+TRACK_SETTLE_S = 2.0  # the start's transient, not measured
+TRACK_MEASURE_S = 12.0  # three periods measured
+TRACK_WINDOW_S = (TRACK_LEAD_S + TRACK_SETTLE_S, TRACK_LEAD_S + TRACK_SETTLE_S + TRACK_MEASURE_S)
 
 
 def sine_setpoint(t_s: float, centre_ned: np.ndarray, velocity_gain_1_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -175,13 +174,13 @@ def _tracking_peer() -> dict[str, float]:
     vehicle = Quadrotor(params, position_ned=centre)
     vehicle.hover()
     samples = []
-    for k in range(int((TRACK_LEAD_S + TRACK_MEASURE_S + 2.0) * 50)):
+    for k in range(int(TRACK_WINDOW_S[1] * 50)):
         t = k / 50.0
         position, velocity = sine_setpoint(t, centre, params.vel_gain_xy_1_s)
         for _ in range(5):
             vehicle.step(0.004, Setpoint(position, velocity), armed=True)
         samples.append((t + 0.02, *vehicle.position_ned[:2]))
-    s = np.array([row for row in samples if row[0] >= TRACK_LEAD_S + 2.0])
+    s = np.array([row for row in samples if row[0] >= TRACK_WINDOW_S[0]])
     return fit_response(s[:, 0], s[:, 2], s[:, 1], centre)
 
 
@@ -212,12 +211,12 @@ def tracking(installation: Path, work: Path) -> bool:
         recorder = TruthRecorder(stack, rate_hz=100.0)
         async with recorder:
             t0 = time.monotonic()
-            while (t := time.monotonic() - t0) < TRACK_LEAD_S + TRACK_MEASURE_S + 2.0:
+            while (t := time.monotonic() - t0) < TRACK_WINDOW_S[1]:
                 link.send_setpoint(*sine_setpoint(t, centre, velocity_gain))
                 await asyncio.sleep(period)
         await link.stop_offboard()
         await link.land()
-        s = np.array([(x.t_s - t0, *x.position_ned[:2]) for x in recorder.samples if x.t_s - t0 >= TRACK_LEAD_S + 2.0])
+        s = np.array([(x.t_s - t0, *x.position_ned[:2]) for x in recorder.samples if x.t_s - t0 >= TRACK_WINDOW_S[0]])
         return fit_response(s[:, 0], s[:, 2], s[:, 1], centre), velocity_gain, stack.real_time_factor
 
     fit, velocity_gain, rtf = _flight_on_control_loop(installation, work / "tracking", probe)

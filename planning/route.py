@@ -129,7 +129,8 @@ def _grid_route(start: np.ndarray, goal: np.ndarray, disks: list[Disk], bounds: 
         row = min(max(int((p[1] - bounds.y_min_m) / resolution_m), 0), n_rows - 1)
         return row, col
 
-    s, g = (_end_cell(p, cell(p), cost, xs, ys, disks) for p in (start, goal))
+    own_s, own_g = cell(start), cell(goal)
+    s, g = _end_cell(start, own_s, cost, xs, ys, disks), _end_cell(goal, own_g, cost, xs, ys, disks)
     # An end point's own cell may touch a rim that the point itself keeps: the search may use it.
     cost[s] = cost[g] = 1.0
     try:
@@ -139,13 +140,10 @@ def _grid_route(start: np.ndarray, goal: np.ndarray, disks: list[Disk], bounds: 
                                         f"({goal[0]:.2f}, {goal[1]:.2f}) m that keeps out of every sheet's "
                                         f"keep-out: {exc.message}") from None
     centres = np.column_stack((xs[found.cells[:, 1]], ys[found.cells[:, 0]]))
-    head = [] if s == cell(start) else [start]  # an own cell's centre is replaced by the point, a neighbour's kept
-    tail = [] if g == cell(goal) else [goal]
-    if not head:
-        centres[0] = start
-    if not tail:
-        centres[-1] = goal
-    return np.vstack((*head, centres, *tail))
+    # An end's own cell stands for the end point itself; a neighbour cell it joined at stays a vertex.
+    first = 1 if s == own_s else 0
+    last = len(centres) - 1 if g == own_g else len(centres)
+    return np.vstack((start, centres[first:last], goal))
 
 
 def _end_cell(point: np.ndarray, own: tuple[int, int], cost: np.ndarray, xs: np.ndarray, ys: np.ndarray,

@@ -126,9 +126,7 @@ def _capture(scenario, plan, seed: int, spread: float, physics: str, gains) -> t
 
     def row(t=np.nan, herder=(np.nan,) * 2, target=(np.nan,) * 2, velocity=(np.nan,) * 2,
             herder_velocity=(np.nan,) * 2, goal=(np.nan,) * 2, disk=(np.nan,) * 3, obstacles=()) -> np.ndarray:
-        # (x, y) of the sheets, given as 2-D or 3-D positions
-        obs = np.asarray(obstacles, dtype=float).reshape(len(obstacles), -1)[:, :2] if len(obstacles) else \
-            np.empty((0, 2))
+        obs = np.array([tuple(o)[:2] for o in obstacles], dtype=float).reshape(-1, 2)  # of 2-D or 3-D positions
         assert len(obs) in (0, n)
         flat = obs.reshape(-1) if len(obs) else np.full(2 * n, np.nan)
         r = np.concatenate(([t], np.asarray(herder, float)[:2], np.asarray(target, float)[:2],

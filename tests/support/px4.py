@@ -366,15 +366,8 @@ async def hold_position(stack: Px4Stack, height_m: float = 1.0, settle_s: float 
 
     Measures the true position minus the setpoint at 50 Hz over ``measure_s`` after ``settle_s``; then
     leaves offboard (PX4 holds), lands after ``hold_before_land_s``, and measures where PX4 went meanwhile.
+    Run it on the service's control loop (``stack.service.control.call``), where the vehicle link lives.
     """
-    assert stack.service is not None
-    # The vehicle link lives on the service's control loop (gcs.control_loop): the flight runs there.
-    return await stack.service.control.call(_hold_position, stack, height_m, settle_s, measure_s,
-                                            hold_before_land_s)
-
-
-async def _hold_position(stack: Px4Stack, height_m: float, settle_s: float, measure_s: float,
-                         hold_before_land_s: float) -> HoldResult:
     assert stack.service is not None
     link = stack.service.link
     await link.arm()
