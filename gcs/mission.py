@@ -562,8 +562,10 @@ class Mission:
     def _controller(self) -> HerdingController:
         lower, upper = self.volume.lower_ned, self.volume.upper_ned  # routes stay over the flight volume
         bounds = Bounds(float(lower[0]), float(lower[1]), float(upper[0]), float(upper[1]))
+        radius = self.scenario.herder.disturbance_radius_m  # and the extra room the plan found
+        radius = radius if self.plan is None else self.plan.herder_keep_out_radius_m(radius)
         return HerdingController(self._trajectory, flight_height_m=self.height_m, gains=self.gains,
-                                 route_bounds=bounds, disturbance_radius_m=self.scenario.herder.disturbance_radius_m)
+                                 route_bounds=bounds, disturbance_radius_m=radius)
 
     def _send(self, position_ned, velocity_ned, target, herder, herding_t, command=None, *,
               state_at_s: float | None = None) -> None:

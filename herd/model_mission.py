@@ -305,6 +305,7 @@ def fly_model_mission(
     T = trajectory.duration_s
     timeout = 2.0 * T if timeout_s is None else timeout_s
     height = scenario.herder.flight_height_m
+    site_radius = scenario.herder.disturbance_radius_m
     pad = takeoff_pad_ne(scenario, trajectory, start_behind_m) if herder_start_ne is None \
         else np.asarray(herder_start_ne, dtype=float)
     requested = landing_ne if landing_ne is not None else (
@@ -316,7 +317,8 @@ def fly_model_mission(
     lower, upper = volume.lower_ned, volume.upper_ned  # routes stay over the flight volume, as live
     ctl = HerdingController(trajectory, flight_height_m=height, gains=gains,
                             route_bounds=Bounds(float(lower[0]), float(lower[1]), float(upper[0]), float(upper[1])),
-                            disturbance_radius_m=scenario.herder.disturbance_radius_m)
+                            disturbance_radius_m=site_radius if not isinstance(plan, Plan)
+                            else plan.herder_keep_out_radius_m(site_radius))
     takeoff_sp = Setpoint(np.array([pad[0], pad[1], -height]))  # PX4 TAKEOFF: MIS_TAKEOFF_ALT above home
     takeoff_done = rules.TakeoffDone(height, link.takeoff_tolerance_m)
 

@@ -10,7 +10,7 @@ every sheet. Equivalently ``p`` must keep ``keep_out_m`` from the segment ``o + 
 
 :func:`allowed_headings` stamps those capsules on the planning grid for the eight 45-degree headings;
 :func:`search` runs A* over (cell, heading) on the compiled core ``planning._lattice`` (turns of at
-most 90 degrees a step, with a small cost per turn so the path does not weave); :func:`segment_ok`
+most 45 degrees a step, with a small cost per turn so the path does not weave); :func:`segment_ok`
 is the exact test of a straight piece of path (a shortcut), :func:`herder_track_clearance` the check
 of a smooth curve. The start's heading is the side the herder approaches from, so the waiting point
 and the creep in are inside the same test.
@@ -27,7 +27,10 @@ from .errors import PlanningError
 from .grid import Grid, Obstacle
 
 HEADINGS_RC = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))  # (drow, dcol)
-MAX_TURN_STEPS = 2  # 90 degrees per grid step at most
+# 45 degrees per grid step at most: the herder swings round the target through every heading between,
+# and only the headings the path takes are checked for room (90 degrees in one step skipped the middle
+# one, and the herder passed 0.3-0.4 m closer to a sheet than the plan said).
+MAX_TURN_STEPS = 1
 TURN_COST = 0.05  # cells of path length per 45 degrees of turning: ties go to the straighter path
 
 
@@ -137,11 +140,14 @@ def _point_segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> floa
 def herder_track_clearance(points_xy: np.ndarray, tangents_xy: np.ndarray, obstacles: list[Obstacle],
                            room: HerderRoom, samples: int = 5) -> tuple[float, int, str | None]:
     """(smallest herder-sheet distance, index of the curve point where it happens, sheet name) over a
-    curve sampled as ``points_xy`` with unit ``tangents_xy``, the herder anywhere in its standoff range."""
+    curve sampled as ``points_xy`` with tangents ``tangents_xy`` (any length: a curve's d/du is fine, they
+    are normalised here), the herder anywhere in its standoff range."""
     if not obstacles:
         return math.inf, 0, None
     r = np.linspace(room.standoff_min_m, room.standoff_max_m, samples)
-    herder = points_xy[:, None, :] - r[None, :, None] * tangents_xy[:, None, :]  # (k, samples, 2)
+    norm = np.linalg.norm(tangents_xy, axis=1, keepdims=True)
+    unit = np.divide(tangents_xy, norm, out=np.zeros_like(tangents_xy, dtype=float), where=norm > 0)
+    herder = points_xy[:, None, :] - r[None, :, None] * unit[:, None, :]  # (k, samples, 2)
     centres = np.array([[o.x_m, o.y_m] for o in obstacles])
     d = np.linalg.norm(herder[:, :, None, :] - centres[None, None, :, :], axis=3)  # (k, samples, m)
     per_point = d.min(axis=(1, 2))

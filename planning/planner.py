@@ -46,10 +46,34 @@ class HerderParams:
     # The plan keeps the herder this much beyond the disturbance radius: what the vehicle's tracking,
     # its hover jitter and the keep-out filter's own margin take up in flight.
     room_margin_m: float = 0.15
+    # Room beyond the minimum that the plan keeps where the layout allows it, tried largest first (the
+    # first that plans wins; the minimum, 0, is always tried last). In full turbulence light sheets
+    # start up to 0.3 m beyond the default disturbance radius (docs/simulator-physics.md, section 3),
+    # so the plan takes all the room a layout leaves, in 0.1 m steps.
+    preferred_extra_room_m: tuple[float, ...] = (0.3, 0.2, 0.1)
+    # ... but only on a path at most this much longer than the one with the least room: a longer path
+    # is a faster target (the desired time is fixed), and the detours room buys often hug a wall. On
+    # the tuning layouts 1.03 moved sheets in 10 points fewer runs at no cost in completion or RMS;
+    # 1.15 and no limit moved fewer still, but lost 5-6 points of completion (docs/planner.md).
+    room_detour_max_ratio: float = 1.03
+    # The extra room this plan keeps (one of the above, or 0): set by the planner, read by the mission.
+    extra_room_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        for value in (*self.preferred_extra_room_m, self.extra_room_m):
+            require(math.isfinite(value) and value >= 0, "bad_parameter",
+                    f"extra herder room must be a finite number of metres >= 0, got {value!r}")
+        require(self.room_detour_max_ratio >= 1, "bad_parameter",
+                f"room_detour_max_ratio must be >= 1 (a path length ratio), got {self.room_detour_max_ratio!r}")
+
+    @property
+    def kept_radius_m(self) -> float:
+        """The distance from every sheet the plan keeps the herder beyond (before ``room_margin_m``)."""
+        return self.disturbance_radius_m + self.extra_room_m
 
     @property
     def room(self) -> HerderRoom:
-        return HerderRoom(self.disturbance_radius_m + self.room_margin_m, self.standoff_min_m, self.standoff_max_m)
+        return HerderRoom(self.kept_radius_m + self.room_margin_m, self.standoff_min_m, self.standoff_max_m)
 
 
 @dataclass(frozen=True)
@@ -117,6 +141,11 @@ class Plan:
     @property
     def waypoints_xy(self) -> np.ndarray:
         return self.nodes_xy[self.waypoint_index]
+
+    def herder_keep_out_radius_m(self, site_radius_m: float) -> float:
+        """How far the herder is to keep from every sheet in flight: the site's disturbance radius plus
+        the extra room this plan found for it (``options.herder.extra_room_m``)."""
+        return site_radius_m + (0.0 if self.options.herder is None else self.options.herder.extra_room_m)
 
     @property
     def node_path_length_m(self) -> float:
@@ -209,7 +238,41 @@ def check_not_at_goal(start_xy, goal_xy, tolerance_m: float) -> None:
 
 
 def plan_obstacles(grid: Grid, obstacles: list[Obstacle], start_xy, goal_xy, options: PlanOptions) -> Plan:
-    """Plan around circular obstacles on an arena grid (refused when the start is already at the goal)."""
+    """Plan around circular obstacles on an arena grid (refused when the start is already at the goal).
+
+    With the `herder` cost model the plan keeps the most herder room the layout allows without a long
+    detour: it plans with the least room first (its error is the reason a layout is refused), then
+    with each of ``options.herder.preferred_extra_room_m``, largest first, and keeps the first that
+    plans and is at most ``room_detour_max_ratio`` times longer (``plan.options.herder.extra_room_m``
+    says which).
+    """
+    t0 = time.perf_counter()
+    herder = options.herder
+    if options.cost.model != "herder" or herder is None or not obstacles:
+        return _plan_obstacles(grid, obstacles, start_xy, goal_xy, options)
+    plan = _plan_obstacles(grid, obstacles, start_xy, goal_xy, _with_extra_room(options, 0.0))
+    longest_m = plan.trajectory.length_m * herder.room_detour_max_ratio
+    for extra in sorted({e for e in herder.preferred_extra_room_m if e > 0}, reverse=True):
+        try:
+            roomier = _plan_obstacles(grid, obstacles, start_xy, goal_xy, _with_extra_room(options, extra))
+        except PlanningError:
+            continue
+        if roomier.trajectory.length_m <= longest_m:
+            plan = roomier
+            break
+    plan.timings_ms["total_ms"] = _ms(t0)  # the tries with more room included
+    return plan
+
+
+def _with_extra_room(options: PlanOptions, extra_m: float) -> PlanOptions:
+    """``options`` keeping ``extra_m`` more herder room: the hard constraint and the soft cost alike."""
+    assert options.herder is not None
+    grown = extra_m - options.herder.extra_room_m
+    return replace(options, herder=replace(options.herder, extra_room_m=extra_m),
+                   cost=replace(options.cost, keep_out_m=options.cost.keep_out_m + grown))
+
+
+def _plan_obstacles(grid: Grid, obstacles: list[Obstacle], start_xy, goal_xy, options: PlanOptions) -> Plan:
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     params = options.cost

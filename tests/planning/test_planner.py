@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import networkx as nx
@@ -12,7 +13,7 @@ from planning import costs, search
 from planning.curves import bernstein_matrix, bezier, cubic_chain, de_casteljau
 from planning.errors import PlanningError
 from planning.grid import Grid, Obstacle
-from planning.planner import PlanOptions, plan_grid, plan_obstacles, plan_scenario
+from planning.planner import HerderParams, PlanOptions, plan_grid, plan_obstacles, plan_scenario
 from planning.scenario import Scenario
 from planning.trajectory import Trajectory
 
@@ -363,9 +364,54 @@ def test_a_layout_with_no_room_for_the_herder_is_refused_up_front_with_the_reaso
     assert inflation.curve_clearance.ok and not inflation.herder_clearance.ok
 
 
+def _room_options(**herder) -> PlanOptions:
+    return PlanOptions(herder=replace(HerderParams(), **herder))
+
+
+def test_the_plan_keeps_the_most_room_the_layout_allows_within_its_detour_limit():
+    """One sheet beside the straight line in a wide arena: every rung of the room ladder plans, so the
+    largest one wins when the detour is free, and the plan's herder clearance keeps that room."""
+    grid = Grid(6.0, 8.0, 0.1)
+    sheet = [Obstacle(3.1, 4.0, name="sheet")]
+    wide = plan_obstacles(grid, sheet, (2.0, 1.0), (2.0, 7.0), _room_options(room_detour_max_ratio=2.0))
+    assert wide.options.herder.extra_room_m == 0.3
+    assert wide.herder_clearance.min_distance_m >= 0.8 + 0.15 + 0.3 - 1e-6
+    assert wide.herder_keep_out_radius_m(0.8) == pytest.approx(1.1)
+    # Without the ladder the plan keeps only the minimum, and passes the sheet closer.
+    least = plan_obstacles(grid, sheet, (2.0, 1.0), (2.0, 7.0), _room_options(preferred_extra_room_m=()))
+    assert least.options.herder.extra_room_m == 0.0 and least.herder_keep_out_radius_m(0.8) == 0.8
+    assert least.herder_clearance.min_distance_m < wide.herder_clearance.min_distance_m
+    # A detour limit of 1 keeps the roomier plan only if it is no longer than the least-room one.
+    strict = plan_obstacles(grid, sheet, (2.0, 1.0), (2.0, 7.0), _room_options(room_detour_max_ratio=1.0))
+    assert strict.trajectory.length_m <= least.trajectory.length_m + 1e-9
+
+
+def test_the_thesis_plan_takes_more_room_only_when_the_detour_is_allowed():
+    sc = load("thesis_experiment")
+    default = plan_scenario(sc)  # its roomier plans are 4 % longer or more: over the 3 % limit
+    assert default.options.herder.extra_room_m == 0.0
+    options = plan_scenario(sc).options
+    roomy = plan_scenario(sc, herder=replace(options.herder, room_detour_max_ratio=1.2))
+    assert roomy.options.herder.extra_room_m > 0.0
+    assert roomy.trajectory.length_m <= 1.2 * default.trajectory.length_m
+    assert roomy.herder_clearance.min_distance_m > default.herder_clearance.min_distance_m
+
+
+def test_a_refusal_reports_the_least_room_that_was_tried():
+    grid = Grid(3.0, 6.0, 0.1)
+    gate = [Obstacle(0.8, 3.0, name="left"), Obstacle(2.2, 3.0, name="right"),
+            Obstacle(0.1, 3.0, name="wall-left"), Obstacle(2.9, 3.0, name="wall-right")]
+    with pytest.raises(PlanningError) as info:
+        plan_obstacles(grid, gate, (1.5, 0.5), (1.5, 5.5), PlanOptions(cost=costs.CostParams(d_corr_m=0.4)))
+    assert info.value.code == "no_herder_room"
+    assert info.value.details["keep_out_m"] == pytest.approx(0.8 + 0.15)
+
+
 @pytest.mark.parametrize(
     "build, code",
     [
+        (lambda: HerderParams(preferred_extra_room_m=(0.2, -0.1)), "bad_parameter"),
+        (lambda: HerderParams(room_detour_max_ratio=0.9), "bad_parameter"),
         (lambda: Grid(3.0, 6.0, -0.1), "bad_parameter"),
         (lambda: Grid(3.0, float("nan"), 0.1), "bad_parameter"),
         (lambda: Grid(3.0, 6.0, 5.0), "bad_parameter"),
