@@ -171,6 +171,14 @@ def flood_gets(big: int, flown: int, mission: int) -> list[str]:
             f"/missions/{mission}/plot.png"]
 
 
+def only_routes(gets: list[str], only: list[str] | None) -> list[str]:
+    """The GET routes containing any of ``only`` (all of them without it): to find which route costs."""
+    chosen = [g for g in gets if not only or any(o in g for o in only)]
+    if not chosen:
+        raise SystemExit(f"--only {only}: no GET route matches; the routes are {gets}")
+    return chosen
+
+
 def run_flood(url: str, token: str, gets: list[str], getters: int, posters: int, streams: int, stop_file: str,
               results) -> None:
     """In a process of its own until ``stop_file`` exists: getters over every GET route, posters of 4 M-cell
@@ -237,6 +245,7 @@ class MissionRun:
     complete: bool | None = None
     final_m: float | None = None
     vehicle: dict = field(default_factory=dict)  # sim.setpoint_timing summary over herding
+    handed: tuple[float | None, int] = (None, 0)  # the service side: largest interval handed to MAVSDK, gaps
     latency_ms: tuple[float, float] | None = None  # p50, p99
     frame_age_ms: tuple[float, float] | None = None
     rss_mb: dict[str, float] = field(default_factory=dict)
@@ -318,7 +327,8 @@ async def fly_one(seed: int, flooded: bool, args) -> MissionRun:
                 ctx = multiprocessing.get_context("spawn")
                 results = ctx.Queue()
                 worker = ctx.Process(target=run_flood, args=(
-                    live.url, live.token, flood_gets(big, plan["id"], mission_id), args.getters, args.posters,
+                    live.url, live.token, only_routes(flood_gets(big, plan["id"], mission_id), args.only),
+                    args.getters, args.posters,
                     args.streams, str(stop_file), results))
                 worker.start()
             while (m := (await admin.get(f"/missions/{mission_id}")).json())["phase"] == "herding":
@@ -340,6 +350,7 @@ async def fly_one(seed: int, flooded: bool, args) -> MissionRun:
             score = (await admin.get(f"/missions/{mission_id}/score")).json()["score"]
             run.rms_m, run.complete, run.final_m = score["rms_error_m"], score["complete"], \
                 score["final_distance_to_goal_m"]
+            run.handed = score["max_setpoint_gap_s"], score["setpoint_gaps"]
         run.herding_s = herd_to - herd_from
         run.vehicle = await UdpSimControl(live.control_port).setpoint_timing(herd_from, herd_to)
         run.latency_ms, run.frame_age_ms = mission_latency(live, mission_id, herd_from, herd_to)
@@ -353,17 +364,20 @@ def ms(v: float | None) -> str:
 
 
 def print_flood(runs: list[MissionRun]) -> None:
+    # Both ends of the stream: a gap at the vehicle with none where the service hands setpoints to MAVSDK is
+    # the simulator's process (or the wire) late, not the control loop; on a shared 2-core machine the flood's
+    # clients take CPU from both.
     print("\n| mission | load avg | setpoint interval at the vehicle p50 / p99 / p99.9 / max (ms) | gaps > 50 ms "
-          "| control latency p50 / p99 (ms) | extrapolation lead p50 / p99 (ms) | outcome | RMS m | complete "
-          "| service CPU s / herding s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| handed to MAVSDK: max interval (ms), gaps > 50 ms | control latency p50 / p99 (ms) "
+          "| extrapolation lead p50 / p99 (ms) | outcome | RMS m | complete | service CPU s / herding s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         v = r.vehicle
         lat = "-" if r.latency_ms is None else f"{r.latency_ms[0]:.2f} / {r.latency_ms[1]:.2f}"
         age = "-" if r.frame_age_ms is None else f"{r.frame_age_ms[0]:.2f} / {r.frame_age_ms[1]:.2f}"
         print(f"| {'flood' if r.flooded else 'quiet'} seed {r.seed} | {r.load} | {ms(v.get('p50_s'))} / "
               f"{ms(v.get('p99_s'))} / {ms(v.get('p999_s'))} / {ms(v.get('max_s'))} (n = {v.get('n')}) | "
-              f"{v.get('gaps')} | {lat} | {age} | {r.outcome} | {r.rms_m:.3f} | {r.complete} | "
+              f"{v.get('gaps')} | {ms(r.handed[0])}, {r.handed[1]} | {lat} | {age} | {r.outcome} | {r.rms_m:.3f} | {r.complete} | "
               f"{r.cpu_s:.1f} / {r.herding_s:.1f} |")
     for r in runs:
         if not r.flooded:
@@ -426,6 +440,8 @@ def main() -> None:
     ap.add_argument("--getters", type=int, default=4, help="flood: clients looping over every GET route")
     ap.add_argument("--posters", type=int, default=1, help="flood: clients posting 4 M-cell plans")
     ap.add_argument("--streams", type=int, default=3, help="flood: live streams held open")
+    ap.add_argument("--only", action="append", default=None, metavar="SUBSTRING",
+                    help="flood: only the GET routes containing this (repeatable), to find the costly one")
     ap.add_argument("--control-nice", type=int, default=None,
                     help="the service's control_nice (e.g. -10: its threads ahead of the flood's clients, which in "
                          "a lab run on other computers; needs root or CAP_SYS_NICE)")
