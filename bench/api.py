@@ -377,8 +377,8 @@ def print_flood(runs: list[MissionRun]) -> None:
         age = "-" if r.frame_age_ms is None else f"{r.frame_age_ms[0]:.2f} / {r.frame_age_ms[1]:.2f}"
         print(f"| {'flood' if r.flooded else 'quiet'} seed {r.seed} | {r.load} | {ms(v.get('p50_s'))} / "
               f"{ms(v.get('p99_s'))} / {ms(v.get('p999_s'))} / {ms(v.get('max_s'))} (n = {v.get('n')}) | "
-              f"{v.get('gaps')} | {ms(r.handed[0])}, {r.handed[1]} | {lat} | {age} | {r.outcome} | {r.rms_m:.3f} | {r.complete} | "
-              f"{r.cpu_s:.1f} / {r.herding_s:.1f} |")
+              f"{v.get('gaps')} | {ms(r.handed[0])}, {r.handed[1]} | {lat} | {age} | {r.outcome} | {r.rms_m:.3f} | "
+              f"{r.complete} | {r.cpu_s:.1f} / {r.herding_s:.1f} |")
     for r in runs:
         if not r.flooded:
             continue
