@@ -57,3 +57,33 @@ def test_plans_on_generated_layouts_keep_the_room_they_claim(family):
             keep_out = plan.options.herder.room.keep_out_m
             assert _herder_track_brute_force(plan) >= keep_out - 0.02, scenario.name
     assert checked >= 4
+
+
+def test_the_mission_keeps_the_extra_room_its_plan_found():
+    """The keep-out filter of the model mission (as of the live one) grows by the plan's extra room: no
+    herding setpoint comes closer to a sheet than the disturbance radius plus that extra."""
+    from herd.model_mission import fly_model_mission
+
+    for scenario in layouts.generate_many("standard", range(200, 230)):
+        try:
+            plan = plan_scenario(scenario)
+        except PlanningError:
+            continue
+        if plan.options.herder.extra_room_m >= 0.1:
+            break
+    else:
+        pytest.fail("no generated layout in 200:230 left room for more than the minimum")
+    radius = plan.herder_keep_out_radius_m(scenario.herder.disturbance_radius_m)
+    assert radius == pytest.approx(scenario.herder.disturbance_radius_m + plan.options.herder.extra_room_m)
+    # A sheet put 0.8 m beside the path's middle (after planning): the herder's nominal place behind the
+    # target passes inside its keep-out, so the filter, with its radius, decides where the setpoints go.
+    mid = plan.trajectory.state(plan.trajectory.duration_s / 2)
+    normal = np.array([-mid.tangent[0][1], mid.tangent[0][0]])
+    beside = mid.position_m[0] + 0.8 * normal
+    sheets = [o.model_copy(update={"x_m": float(beside[0]), "y_m": float(beside[1])}) if i == 0 else o
+              for i, o in enumerate(scenario.obstacles)]
+    moved = scenario.model_copy(update={"obstacles": sheets})
+    result = fly_model_mission(moved, plan, seed=0, physics="nominal")
+    herding = result.phase == "herding"
+    closest = np.linalg.norm(result.setpoint_xy[herding] - beside, axis=1).min()
+    assert radius + 0.05 - 1e-6 <= closest < radius + 0.2  # ControllerGains.keep_out_tracking_m; it is the rim
