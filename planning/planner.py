@@ -46,15 +46,15 @@ class HerderParams:
     # The plan keeps the herder this much beyond the disturbance radius: what the vehicle's tracking,
     # its hover jitter and the keep-out filter's own margin take up in flight.
     room_margin_m: float = 0.15
-    # Room beyond the minimum that the plan keeps where the layout allows it, tried largest first (the
-    # first that plans wins; the minimum, 0, is always tried last). In full turbulence light sheets
+    # Room beyond the minimum that the plan keeps where the layout allows it, tried largest first after
+    # the minimum itself (whose error is the refusal; plan_obstacles). In full turbulence light sheets
     # start up to 0.3 m beyond the default disturbance radius (docs/simulator-physics.md, section 3),
-    # so the plan takes all the room a layout leaves, in 0.1 m steps.
+    # so the plan takes the room a layout leaves, in 0.1 m steps.
     preferred_extra_room_m: tuple[float, ...] = (0.3, 0.2, 0.1)
     # ... but only on a path at most this much longer than the one with the least room: a longer path
     # is a faster target (the desired time is fixed), and the detours room buys often hug a wall. On
-    # the tuning layouts 1.03 moved sheets in 10 points fewer runs at no cost in completion or RMS;
-    # 1.15 and no limit moved fewer still, but lost 5-6 points of completion (docs/planner.md).
+    # the tuning layouts 1.10 and no limit moved sheets in 6-9 points fewer runs than 1.03 but completed
+    # 4-6 points fewer, and 1.10 doubled the thesis experiment's RMS (docs/planner.md).
     room_detour_max_ratio: float = 1.03
     # The extra room this plan keeps (one of the above, or 0): set by the planner, read by the mission.
     extra_room_m: float = 0.0
