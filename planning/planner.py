@@ -243,8 +243,8 @@ def plan_obstacles(grid: Grid, obstacles: list[Obstacle], start_xy, goal_xy, opt
     With the `herder` cost model the plan keeps the most herder room the layout allows without a long
     detour: it plans with the least room first (its error is the reason a layout is refused), then
     with each of ``options.herder.preferred_extra_room_m``, largest first, and keeps the first that
-    plans and is at most ``room_detour_max_ratio`` times longer (``plan.options.herder.extra_room_m``
-    says which).
+    plans, keeps that room along its timed track (no warning) and is at most ``room_detour_max_ratio``
+    times longer (``plan.options.herder.extra_room_m`` says which).
     """
     t0 = time.perf_counter()
     herder = options.herder
@@ -257,7 +257,8 @@ def plan_obstacles(grid: Grid, obstacles: list[Obstacle], start_xy, goal_xy, opt
             roomier = _plan_obstacles(grid, obstacles, start_xy, goal_xy, _with_extra_room(options, extra))
         except PlanningError:
             continue
-        if roomier.trajectory.length_m <= longest_m:
+        keeps_room = roomier.herder_clearance is None or roomier.herder_clearance.ok
+        if keeps_room and roomier.trajectory.length_m <= longest_m:
             plan = roomier
             break
     plan.timings_ms["total_ms"] = _ms(t0)  # the tries with more room included
@@ -397,10 +398,19 @@ def _finish(grid, found, start_xy, goal_xy, shortcut_cost, cost_map, blocked, ob
     if options.herder is not None and obstacles:
         herder = _herder_clearance(trajectory, obstacles, options.herder.room)
         if not herder.ok:
-            warnings.append(
-                f"the herder comes within {herder.min_distance_m:.2f} m of {herder.obstacle} at t = "
-                f"{herder.at_t_s:.1f} s (disturbance radius + margin {herder.required_m:.2f} m): expect that sheet "
-                f"to move; {_herder_advice(options.cost.model)}")
+            close = (f"the herder comes within {herder.min_distance_m:.2f} m of {herder.obstacle} at t = "
+                     f"{herder.at_t_s:.1f} s (disturbance radius + margin {herder.required_m:.2f} m)")
+            if room is not None:
+                # The `herder` model refuses what it cannot fly without blowing on a sheet (issue 14: such
+                # plans, flown with a warning, moved a sheet in 23 of 30 runs on `realistic`).
+                raise PlanningError(
+                    "no_herder_room",
+                    f"{close} even on a curve through every search node: that sheet would move. Move the "
+                    "start, the goal or that sheet; or plan with the `inflation` cost model to fly it anyway "
+                    "(with this warning)", obstacle=herder.obstacle, keep_out_m=herder.required_m,
+                    closest_m=round(herder.min_distance_m, 3), at_t_s=herder.at_t_s)
+            warnings.append(f"{close}: expect that sheet to move; the `{options.cost.model}` cost model does not "
+                            "leave the herder room; plan with the `herder` cost model, which does")
     timings["trajectory_ms"] = _ms(t)
     return Plan(grid=grid, options=options, obstacles=list(obstacles), cost_map=cost_map, blocked=blocked,
                 node_cells=found.cells, waypoint_index=waypoint_index, curve=curve, trajectory=trajectory,
@@ -416,14 +426,6 @@ def _herder_clearance(trajectory: Trajectory, obstacles: list[Obstacle], room: H
     gap, k, name = herder_room.herder_track_clearance(state.position_m, state.tangent, obstacles, room)
     at = state.position_m[k]
     return Clearance(gap, room.keep_out_m, (float(at[0]), float(at[1])), float(state.t_s[k]), name)
-
-
-def _herder_advice(model: str) -> str:
-    """What to change when the herder comes too close to a sheet, for the model used."""
-    if model == "herder":
-        return ("the `herder` model keeps the herder's room as a hard constraint, but this curve could not keep "
-                "it even through every search node: move the start, the goal or that sheet")
-    return f"the `{model}` cost model does not leave the herder room; plan with the `herder` cost model, which does"
 
 
 def _path_points(grid: Grid, cells: np.ndarray, start_xy, goal_xy) -> np.ndarray:

@@ -267,9 +267,15 @@ def test_one_point_lookups_of_a_control_tick_equal_the_array_ones(law):
 
 def test_any_angle_leaves_fewer_waypoints_and_keeps_clearance():
     sc = load("thesis_experiment")
-    grid_path = plan_scenario(sc, any_angle=False)
+    # (`inflation`: the `herder` model refuses the grid path, whose zigzag swings the herder to 0.82 m
+    # of a sheet; the any-angle shortcuts remove that zigzag)
+    grid_path = plan_scenario(sc, any_angle=False, cost_model="inflation")
+    shortcut = plan_scenario(sc, any_angle=True, cost_model="inflation")
+    assert len(shortcut.waypoint_index) < len(grid_path.waypoint_index) / 3
+    with pytest.raises(PlanningError) as refused:
+        plan_scenario(sc, any_angle=False)
+    assert refused.value.code == "no_herder_room" and refused.value.details["closest_m"] < 0.95
     any_angle = plan_scenario(sc, any_angle=True)
-    assert len(any_angle.waypoint_index) < len(grid_path.waypoint_index) / 3
     assert any_angle.curve_clearance.ok and any_angle.herder_clearance.ok
     headings = np.degrees(np.arctan2(*np.diff(any_angle.waypoints_xy, axis=0).T[::-1])) % 45
     assert np.any((headings > 1) & (headings < 44))  # not confined to multiples of 45 degrees
