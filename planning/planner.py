@@ -243,8 +243,9 @@ def plan_obstacles(grid: Grid, obstacles: list[Obstacle], start_xy, goal_xy, opt
     With the `herder` cost model the plan keeps the most herder room the layout allows without a long
     detour: it plans with the least room first (its error is the reason a layout is refused), then
     with each of ``options.herder.preferred_extra_room_m``, largest first, and keeps the first that
-    plans, keeps that room along its timed track (no warning) and is at most ``room_detour_max_ratio``
-    times longer (``plan.options.herder.extra_room_m`` says which).
+    plans and is at most ``room_detour_max_ratio`` times longer (``plan.options.herder.extra_room_m``
+    says which). A `herder` plan keeps its room along its whole timed track, or is refused
+    (``no_herder_room``): the herder is never planned closer to a sheet than that.
     """
     t0 = time.perf_counter()
     herder = options.herder
@@ -257,8 +258,7 @@ def plan_obstacles(grid: Grid, obstacles: list[Obstacle], start_xy, goal_xy, opt
             roomier = _plan_obstacles(grid, obstacles, start_xy, goal_xy, _with_extra_room(options, extra))
         except PlanningError:
             continue
-        keeps_room = roomier.herder_clearance is None or roomier.herder_clearance.ok
-        if keeps_room and roomier.trajectory.length_m <= longest_m:
+        if roomier.trajectory.length_m <= longest_m:
             plan = roomier
             break
     plan.timings_ms["total_ms"] = _ms(t0)  # the tries with more room included
