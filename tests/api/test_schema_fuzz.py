@@ -106,7 +106,9 @@ def fuzz_operation(operation, mode, known_ids: list[int], statuses: Counter) -> 
     @given(case=cases)
     @settings(max_examples=MAX_EXAMPLES, deadline=None, database=None, suppress_health_check=list(HealthCheck))
     def run(case) -> None:
-        response = case.call_and_validate(headers=AUTH, checks=CHECKS, timeout=30)
+        # The check is the schema, not the latency: a first figure, drawn in the renderer process beside four
+        # CPU-bound processes (make test-loaded), once took over 30 s.
+        response = case.call_and_validate(headers=AUTH, checks=CHECKS, timeout=120)
         statuses[response.status_code] += 1
 
     run()
