@@ -31,6 +31,7 @@ import numpy as np
 from gcs.config import ServiceSettings
 from gcs.mission import MissionRequest
 from gcs.service import HerdingService
+from gcs.sim_control import SimControlError
 from herd.simulator import UdpSimControl, free_udp_port
 from planning.scenario import Scenario
 from sim.px4_sitl import ALREADY_RUNNING_LINE, GroundTruthReader, Px4Ports, _die_with_parent, _instance_in_use
@@ -207,9 +208,19 @@ class Px4Stack:
             await asyncio.sleep(0.1)
         return True
 
-    async def reset_world(self) -> str:
-        """The sheets back where the scenario has them (the world's own command; refused while PX4 is armed)."""
-        return await UdpSimControl(self.control_port).command("reset")
+    async def reset_world(self, timeout_s: float = 20.0) -> str:
+        """The sheets back where the scenario has them (the world's own command; refused while PX4 is armed).
+
+        The world refuses while it still sees PX4 armed: the observer may have seen the disarm a moment
+        before it (two MAVLink readers), so a refusal for that reason is retried until ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                return await UdpSimControl(self.control_port).command("reset")
+            except SimControlError as exc:
+                if "armed" not in str(exc) or time.monotonic() > deadline:
+                    raise
+            await asyncio.sleep(0.5)
 
     def describe(self) -> str:
         """PX4 as the observer sees it, and the end of its console: for a test that timed out waiting on it."""
