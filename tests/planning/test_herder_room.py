@@ -39,8 +39,8 @@ def test_the_track_check_takes_tangents_of_any_length():
 
 @pytest.mark.parametrize("family", ["standard", "hard"])
 def test_plans_on_generated_layouts_keep_the_room_they_claim(family):
-    """Every plan without a warning keeps its herder room by an independent check, and its lattice path
-    turns at most 45 degrees a step (the herder swings through every heading between)."""
+    """Every plan keeps its herder room by an independent check (one that cannot is refused), and its
+    lattice path turns at most 45 degrees a step (the herder swings through every heading between)."""
     checked = 0
     for scenario in layouts.generate_many(family, range(200, 212)):
         try:
@@ -52,10 +52,9 @@ def test_plans_on_generated_layouts_keep_the_room_they_claim(family):
         headings = np.arctan2(steps[:, 0], steps[:, 1])
         turns = np.abs((np.diff(headings) + np.pi) % (2 * np.pi) - np.pi)
         assert turns.max(initial=0.0) <= np.pi / 4 + 1e-9, scenario.name
-        if not plan.warnings:
-            checked += 1
-            keep_out = plan.options.herder.room.keep_out_m
-            assert _herder_track_brute_force(plan) >= keep_out - 0.02, scenario.name
+        checked += 1
+        keep_out = plan.options.herder.room.keep_out_m
+        assert _herder_track_brute_force(plan) >= keep_out - 0.02, scenario.name
     assert checked >= 4
 
 

@@ -396,8 +396,7 @@ def test_the_thesis_plan_takes_more_room_only_when_the_detour_is_allowed():
     sc = load("thesis_experiment")
     default = plan_scenario(sc)  # its roomier plans are 4 % longer or more: over the 3 % limit
     assert default.options.herder.extra_room_m == 0.0
-    options = plan_scenario(sc).options
-    roomy = plan_scenario(sc, herder=replace(options.herder, room_detour_max_ratio=1.2))
+    roomy = plan_scenario(sc, herder=replace(default.options.herder, room_detour_max_ratio=1.2))
     assert roomy.options.herder.extra_room_m > 0.0
     assert roomy.trajectory.length_m <= 1.2 * default.trajectory.length_m
     assert roomy.herder_clearance.min_distance_m > default.herder_clearance.min_distance_m
