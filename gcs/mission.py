@@ -288,6 +288,8 @@ class Mission:
                 self.watchdog.trip("mission task cancelled")  # its thread holds, then lands: this task cannot
             self.outcome = MissionOutcome(Phase.ABORTED, "cancelled", self.plan)
             raise
+        except MissingRigidBodyError as exc:  # renamed after the tick's health check (a MODELDEF lands any time)
+            await self._fail_safe(Phase.FAILSAFE, f"mocap: {self._roles_problem() or exc}", rules.FAILSAFE_HOLD_S)
         except Exception as exc:  # a bug in the control path: fail safe, say what happened
             log.exception("mission failed")
             await self._fail_safe(Phase.FAILSAFE, f"internal error: {exc!r}", 0.0)
@@ -646,6 +648,14 @@ class Mission:
         if not self.link.state.connected:
             raise MissionAborted(self.link.lost_sentence())
 
+    def _roles_problem(self) -> str | None:
+        """A body renamed or removed in Motive mid-flight, by its role: say which, never re-map it by id."""
+        try:
+            self.mocap.resolve_roles(self.roles)
+        except MissingRigidBodyError as exc:
+            return str(exc)
+        return None
+
     def _check_health(self, *, site: bool = True) -> None:
         """Raise :class:`MissionAborted` on a watchdog trip, a lost link, a body renamed or unseen, and (with
         ``site``) a sheet moved from where the plan has it or one the plan lacks."""
@@ -656,10 +666,9 @@ class Mission:
         if frame_age_s > self.staleness.hold_after_s:  # land once unseen land_after_s
             raise MissionAborted(f"mocap lost: no frame for {self.staleness.hold_after_s:g} s", Phase.FAILSAFE,
                                  hold_s=max(0.0, self.staleness.land_after_s - frame_age_s))
-        try:  # a body renamed or removed in Motive mid-flight: say which, never re-map it by id
-            self.mocap.resolve_roles(self.roles)
-        except MissingRigidBodyError as exc:
-            raise MissionAborted(f"mocap: {exc}", Phase.FAILSAFE) from None
+        problem = self._roles_problem()
+        if problem:
+            raise MissionAborted(f"mocap: {problem}", Phase.FAILSAFE)
         now = time.monotonic()
         for name in (self.scenario.herder.name, self.scenario.target.name):
             age = self.mocap.body(name).age_s(now)
