@@ -2,16 +2,19 @@
  *
  * Python-facing contract (planning/herder_room.py is the only caller):
  *
- *   search(cost, allowed, H, W, start, goal, max_turn, turn_cost)
+ *   search(cost, allowed, turning, H, W, start, goal, max_turn, turn_cost)
  *       cost: C-contiguous float64 H*W cell costs (+inf or NaN = blocked for the target).
  *       allowed: C-contiguous uint8 8*H*W; allowed[a*H*W + v] = 1 when the target may be at cell v
  *       having arrived moving in heading a (the herder, behind it along a, keeps its room).
  *       Headings a = 0..7 are 45-degree steps: (dr, dc) = DR[a], DC[a].
+ *       turning: the same for the eight directions halfway between headings m and m + 1 (mod 8).
  *       A state is (v, a). The start may be left in any heading a with allowed[a, start]; the goal is
  *       reached in any allowed heading. Moving from (u, a) to the neighbour v = u + step(b) costs
  *       len(b) * cost[v] + turn_cost * turn(a, b), where turn is the heading change in 45-degree steps
- *       (0..4); turns above max_turn are not allowed; diagonal moves past a blocked orthogonal cell are
- *       not allowed. The octile distance times the smallest finite cost is the heuristic (admissible).
+ *       (0..4); turns above max_turn are not allowed; a turn needs room at its corner u for every
+ *       direction it sweeps (the halfway ones in turning, any heading between a and b in allowed: a
+ *       smooth curve through u points between a and b there); diagonal moves past a blocked orthogonal
+ *       cell are not allowed. The octile distance times the smallest finite cost is the heuristic (admissible).
  *       Returns (path_cost, path, headings, expanded): int32 bytes of flat cells and of headings, start
  *       to goal (the start's heading is the first move's), or (inf, b"", b"", expanded) if none exists.
  */
@@ -85,12 +88,24 @@ static int turn(int a, int b) {
     return d > 4 ? 8 - d : d;
 }
 
+/* The corner u of a turn from heading a to b keeps the herder's room in every direction swept between. */
+static int turn_keeps_room(const uint8_t *allowed, const uint8_t *turning, Py_ssize_t N, int a, int b, int32_t u) {
+    const int step = ((b - a + 8) % 8) <= 4 ? 1 : 7; /* the short way round (+1 or -1 mod 8) */
+    for (int c = a; c != b; c = (c + step) % 8) {
+        const int next = (c + step) % 8;
+        const int halfway = step == 1 ? c : next;
+        if (!turning[(Py_ssize_t)halfway * N + u]) return 0;
+        if (next != b && !allowed[(Py_ssize_t)next * N + u]) return 0;
+    }
+    return 1;
+}
+
 static PyObject *py_search(PyObject *self, PyObject *args) {
-    Py_buffer cost_buf, allowed_buf;
+    Py_buffer cost_buf, allowed_buf, turning_buf;
     int H, W, start, goal, max_turn;
     double turn_cost;
-    if (!PyArg_ParseTuple(args, "y*y*iiiiid", &cost_buf, &allowed_buf, &H, &W, &start, &goal, &max_turn,
-                          &turn_cost))
+    if (!PyArg_ParseTuple(args, "y*y*y*iiiiid", &cost_buf, &allowed_buf, &turning_buf, &H, &W, &start, &goal,
+                          &max_turn, &turn_cost))
         return NULL;
     const Py_ssize_t N = (Py_ssize_t)H * W;
     PyObject *result = NULL;
@@ -98,13 +113,14 @@ static PyObject *py_search(PyObject *self, PyObject *args) {
     int32_t *parent = NULL;
     uint8_t *closed = NULL;
     heap h = {NULL, 0, 0};
-    if (H < 1 || W < 1 || cost_buf.len != N * (Py_ssize_t)sizeof(double) || allowed_buf.len != 8 * N ||
+    if (H < 1 || W < 1 || cost_buf.len != N * (Py_ssize_t)sizeof(double) || allowed_buf.len != 8 * N || turning_buf.len != 8 * N ||
         start < 0 || start >= N || goal < 0 || goal >= N || max_turn < 0 || max_turn > 4 || !(turn_cost >= 0)) {
         PyErr_SetString(PyExc_ValueError, "lattice search: bad sizes or arguments");
         goto done;
     }
     const double *cost = (const double *)cost_buf.buf;
     const uint8_t *allowed = (const uint8_t *)allowed_buf.buf;
+    const uint8_t *turning = (const uint8_t *)turning_buf.buf;
     double cmin = INFINITY;
     for (Py_ssize_t v = 0; v < N; v++)
         if (cost[v] < cmin) cmin = cost[v];
@@ -151,6 +167,7 @@ static PyObject *py_search(PyObject *self, PyObject *args) {
             if (DR[b] && DC[b] && (!(cost[ur * W + vc] < INFINITY) || !(cost[vr * W + uc] < INFINITY))) continue;
             const Py_ssize_t t = (Py_ssize_t)b * N + v;
             if (!allowed[t] || closed[t]) continue;
+            if (b != a && !turn_keeps_room(allowed, turning, N, a, b, u)) continue;
             const double step = (DR[b] && DC[b]) ? SQRT2 : 1.0;
             const double gn = g[s] + step * cost[v] + turn_cost * turn(a, b);
             if (gn < g[t]) {
@@ -191,6 +208,7 @@ done:
     free(h.a);
     PyBuffer_Release(&cost_buf);
     PyBuffer_Release(&allowed_buf);
+    PyBuffer_Release(&turning_buf);
     return result;
 }
 

@@ -8,12 +8,13 @@ a point depends on the direction it moves there: with heading ``u`` the herder o
 every sheet. Equivalently ``p`` must keep ``keep_out_m`` from the segment ``o + r u`` of every sheet
 ``o``: a capsule per sheet and heading.
 
-:func:`allowed_headings` stamps those capsules on the planning grid for the eight 45-degree headings;
-:func:`search` runs A* over (cell, heading) on the compiled core ``planning._lattice`` (turns of at
-most 45 degrees a step, with a small cost per turn so the path does not weave); :func:`segment_ok`
-is the exact test of a straight piece of path (a shortcut), :func:`herder_track_clearance` the check
-of a smooth curve. The start's heading is the side the herder approaches from, so the waiting point
-and the creep in are inside the same test.
+:func:`allowed_headings` stamps those capsules on the planning grid for the eight 45-degree headings,
+and for the eight halfway between them that a smooth curve takes in a turn; :func:`search` runs A* over
+(cell, heading) on the compiled core ``planning._lattice`` (turns of at most 45 degrees a step, each
+with room at its corner for the halfway direction, and a small cost per turn so the path does not
+weave); :func:`segment_ok` is the exact test of a straight piece of path (a shortcut),
+:func:`herder_track_clearance` the check of a smooth curve. The start's heading is the side the herder
+approaches from, so the waiting point and the creep in are inside the same test.
 """
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ from . import _lattice
 from .errors import PlanningError
 from .grid import Grid, Obstacle
 
-HEADINGS_RC = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))  # (drow, dcol)
+# Heading a = 0..7 points 45 a degrees from +x (columns) towards +y (rows), as planning/_lattice.c's
+# (DR[a], DC[a]) steps do.
 # 45 degrees per grid step at most: the herder swings round the target through every heading between,
 # and only the headings the path takes are checked for room (90 degrees in one step skipped the middle
 # one, and the herder passed 0.3-0.4 m closer to a sheet than the plan said).
@@ -43,25 +45,29 @@ class HerderRoom:
     standoff_max_m: float
 
 
-def heading_xy(a: int) -> np.ndarray:
-    """Unit vector (x, y) of heading ``a`` (columns are x, rows are y)."""
-    dr, dc = HEADINGS_RC[a]
-    return np.array([dc, dr], dtype=float) / math.hypot(dr, dc)
+def allowed_headings(grid: Grid, obstacles: list[Obstacle], room: HerderRoom) -> tuple[np.ndarray, np.ndarray]:
+    """(allowed, turning), each (8, rows, cols) bool: True where the target may be while moving in
+    heading ``a`` (allowed), or halfway between headings ``a`` and ``a + 1`` (turning).
 
-
-def allowed_headings(grid: Grid, obstacles: list[Obstacle], room: HerderRoom) -> np.ndarray:
-    """(8, rows, cols) bool: True where the target may be while moving in that heading.
-
-    The capsules are grown by half a cell, so the smooth curve through the nodes has that much slack
-    for the exact checks that follow.
+    A smooth curve through the nodes turns gradually: at the corner of a 45-degree turn it points halfway
+    between the two headings, where neither heading's capsule looks (the herder then passed 0.84-0.93 m
+    from a sheet the lattice kept 0.95 m from). The search asks for ``turning`` at every turn's corner.
+    The capsules are grown by a quarter cell, so the curve has that much slack for the exact checks that
+    follow.
     """
-    allowed = np.ones((8, *grid.shape), dtype=bool)
+    angles = np.deg2rad(45.0 * np.arange(8))
+    return (_room_for(grid, obstacles, room, angles), _room_for(grid, obstacles, room, angles + np.deg2rad(22.5)))
+
+
+def _room_for(grid: Grid, obstacles: list[Obstacle], room: HerderRoom, angles_rad: np.ndarray) -> np.ndarray:
+    """(len(angles), rows, cols) bool: the target may be at the cell moving in that direction (x towards y)."""
+    allowed = np.ones((len(angles_rad), *grid.shape), dtype=bool)
     if not obstacles:
         return allowed
     xs, ys = grid.x_m, grid.y_m
     res = grid.resolution_m
-    for a in range(8):
-        u = heading_xy(a)
+    for a, angle in enumerate(angles_rad):
+        u = np.array([math.cos(angle), math.sin(angle)])
         for o in obstacles:
             c0 = np.array([o.x_m, o.y_m]) + room.standoff_min_m * u
             c1 = np.array([o.x_m, o.y_m]) + room.standoff_max_m * u
@@ -85,8 +91,8 @@ def _segment_distance_grid(px: np.ndarray, py: np.ndarray, a: np.ndarray, b: np.
     return np.hypot(px - (a[0] + u * ab[0]), py - (a[1] + u * ab[1]))
 
 
-def search(cost: np.ndarray, allowed: np.ndarray, start: tuple[int, int], goal: tuple[int, int],
-           room: HerderRoom) -> tuple[np.ndarray, np.ndarray, float, int]:
+def search(cost: np.ndarray, allowed: np.ndarray, turning: np.ndarray, start: tuple[int, int],
+           goal: tuple[int, int], room: HerderRoom) -> tuple[np.ndarray, np.ndarray, float, int]:
     """(cells (k, 2), headings (k,), cost in cells, expanded) of the least-cost path that keeps the herder's room.
 
     Raises PlanningError ``no_herder_room`` when no such path exists.
@@ -94,8 +100,10 @@ def search(cost: np.ndarray, allowed: np.ndarray, start: tuple[int, int], goal: 
     H, W = cost.shape
     cost = np.ascontiguousarray(np.where(np.isnan(cost), np.inf, cost), dtype=np.float64)
     flags = np.ascontiguousarray(allowed, dtype=np.uint8)
+    turn_flags = np.ascontiguousarray(turning, dtype=np.uint8)
     s, g = start[0] * W + start[1], goal[0] * W + goal[1]
-    path_cost, cells_raw, heads_raw, expanded = _lattice.search(cost, flags, H, W, s, g, MAX_TURN_STEPS, TURN_COST)
+    path_cost, cells_raw, heads_raw, expanded = _lattice.search(cost, flags, turn_flags, H, W, s, g, MAX_TURN_STEPS,
+                                                                  TURN_COST)
     if not math.isfinite(path_cost):
         raise PlanningError(
             "no_herder_room",

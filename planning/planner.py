@@ -32,6 +32,7 @@ from .trajectory import Trajectory
 # The herder's track is checked at this many points of the curve (it keeps a margin over the disturbance
 # radius, so a sample spacing of centimetres is enough; the target's own clearance is exact).
 HERDER_TRACK_SAMPLES = 2000
+END_BLEND_M = 1.0  # the exact start and goal replace their cells' centres over this much path (_path_points)
 
 
 @dataclass(frozen=True)
@@ -304,8 +305,8 @@ def _plan_obstacles(grid: Grid, obstacles: list[Obstacle], start_xy, goal_xy, op
         if room is not None:
             # Searched over (cell, heading): where the herder stands depends on the direction the
             # target moves.
-            allowed = herder_room.allowed_headings(grid, obstacles, room)
-            cells, _, cost, expanded = herder_room.search(cost_map, allowed, start, goal, room)
+            allowed, turning = herder_room.allowed_headings(grid, obstacles, room)
+            cells, _, cost, expanded = herder_room.search(cost_map, allowed, turning, start, goal, room)
             found = search.SearchResult(cells, cost, expanded)
         else:
             found = search.astar(cost_map, start, goal, corner_cut=options.corner_cut)
@@ -429,10 +430,26 @@ def _herder_clearance(trajectory: Trajectory, obstacles: list[Obstacle], room: H
 
 
 def _path_points(grid: Grid, cells: np.ndarray, start_xy, goal_xy) -> np.ndarray:
-    """Node centres along the path; the ends are the exact start and goal, not their cells' centres."""
+    """Node centres along the path, moved so that the ends are the exact start and goal.
+
+    Each end's offset from its cell's centre fades out over :data:`END_BLEND_M` of path, so the first and
+    last moves keep their headings. Moving only the end node turned the curve's first tangent by up to
+    25 degrees at 0.1 m cells, and the herder waiting behind the target swung 0.2-0.4 m towards a sheet
+    the search had kept clear. Every node stays inside its own cell.
+    """
     points = grid.centres_of(cells)
-    points[0], points[-1] = start_xy, goal_xy
-    return points
+    if len(points) < 2:
+        return np.array([start_xy, goal_xy], dtype=float)
+    s = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))))
+    blend_m = min(END_BLEND_M, s[-1] / 2.0)
+    if blend_m <= 0.0:
+        points[0], points[-1] = start_xy, goal_xy
+        return points
+    from_start = np.clip(1.0 - s / blend_m, 0.0, 1.0)[:, None]
+    from_goal = np.clip(1.0 - (s[-1] - s) / blend_m, 0.0, 1.0)[:, None]
+    start_offset = np.asarray(start_xy, dtype=float) - points[0]
+    goal_offset = np.asarray(goal_xy, dtype=float) - points[-1]
+    return points + from_start * start_offset + from_goal * goal_offset
 
 
 def _corner_cuts(cells: np.ndarray, blocked: np.ndarray) -> np.ndarray:

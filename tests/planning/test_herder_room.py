@@ -37,6 +37,64 @@ def test_the_track_check_takes_tangents_of_any_length():
     assert d_unit[0] == pytest.approx(1.5 - 0.9)  # the herder 0.9 m behind the first point
 
 
+def test_a_turn_needs_room_at_its_corner_for_the_halfway_direction():
+    """The compiled search's contract: a turn's corner cell must allow the direction halfway between the
+    two headings (a smooth curve points there); with no cell allowing it, only a straight path exists."""
+    cost = np.ones((20, 24))
+    allowed = np.ones((8, 20, 24), dtype=bool)
+    room = HerderRoom(0.95, 0.44, 0.9)
+    no_turns = np.zeros_like(allowed)
+    cells, headings, _, _ = herder_room.search(cost, allowed, no_turns, (2, 2), (2, 15), room)  # one row: straight
+    assert set(headings.tolist()) == {0}
+    with pytest.raises(PlanningError, match="no path keeps the herder"):
+        herder_room.search(cost, allowed, no_turns, (2, 2), (12, 15), room)  # needs a turn
+    only_column_9 = no_turns.copy()
+    only_column_9[:, :, 9] = True
+    cells, headings, _, _ = herder_room.search(cost, allowed, only_column_9, (2, 2), (12, 19), room)
+    corners = [tuple(cells[j]) for j in range(len(cells) - 1) if headings[j + 1] != headings[j]]
+    assert corners and all(column == 9 for _, column in corners), corners
+
+
+def test_the_halfway_directions_are_stamped_like_the_headings():
+    """``turning[a]`` is the room for the direction 22.5 degrees past heading ``a``, against brute force."""
+    scenario = layouts.generate("standard", 7)
+    plan_grid = plan_scenario(scenario).grid
+    sheets = [Obstacle(o.x_m, o.y_m, o.radius_m, o.name) for o in scenario.obstacles]
+    room = HerderRoom(0.95, 0.44, 0.9)
+    allowed, turning = herder_room.allowed_headings(plan_grid, sheets, room)
+    rng = np.random.default_rng(3)
+    rows, cols = rng.integers(0, plan_grid.n_rows, 400), rng.integers(0, plan_grid.n_cols, 400)
+    centres = np.array([[o.x_m, o.y_m] for o in sheets])
+    slack_m = 0.25 * plan_grid.resolution_m
+    for masks, offset_deg in ((allowed, 0.0), (turning, 22.5)):
+        for a in range(8):
+            angle = np.deg2rad(45.0 * a + offset_deg)
+            u = np.array([np.cos(angle), np.sin(angle)])
+            for r, c in zip(rows, cols, strict=True):
+                target = np.array([plan_grid.x_m[c], plan_grid.y_m[r]])
+                herder = target - np.linspace(room.standoff_min_m, room.standoff_max_m, 200)[:, None] * u
+                closest = np.linalg.norm(herder[:, None, :] - centres[None], axis=2).min()
+                if abs(closest - room.keep_out_m - slack_m) > 0.01:  # clear of the rim's sampling
+                    assert masks[a, r, c] == (closest >= room.keep_out_m + slack_m), (a, offset_deg, r, c)
+
+
+def test_the_exact_ends_fade_in_so_the_first_and_last_moves_keep_their_headings():
+    """Only the end nodes were moved to the exact start and goal: at 0.1 m cells the curve's first tangent
+    turned up to 25 degrees, and the herder waiting behind the target swung towards a sheet."""
+    scenario = layouts.generate("standard", 7)  # its start lies 0.05 and 0.04 m off its cell's centre
+    plan = plan_scenario(scenario)
+    nodes, cells = plan.nodes_xy, plan.node_cells
+    assert np.allclose(nodes[0], plan.start_xy) and np.allclose(nodes[-1], plan.goal_xy)
+    res = plan.grid.resolution_m
+    centres = plan.grid.centres_of(cells)
+    assert np.all(np.abs(nodes - centres) <= res / 2 + 1e-9)  # every node inside its own cell
+    for ends in (slice(0, 10), slice(-11, -1)):
+        moves = np.diff(centres, axis=0)[ends]
+        steps = np.diff(nodes, axis=0)[ends]
+        cos = (moves * steps).sum(axis=1) / np.linalg.norm(moves, axis=1) / np.linalg.norm(steps, axis=1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 5.0
+
+
 @pytest.mark.parametrize("family", ["standard", "hard"])
 def test_plans_on_generated_layouts_keep_the_room_they_claim(family):
     """Every plan keeps its herder room by an independent check (one that cannot is refused), and its

@@ -98,8 +98,9 @@ def test_the_thesis_experiment_herded_through_px4(tmp_path):
     assert phases[-1] == "done" or phases[-1].startswith(outcome.reason), (phases[-1], outcome)
     modes = [s.mode for s in recorder.mode_changes()]
     assert "TAKEOFF" in modes and "OFFBOARD" in modes and "LAND" in modes, modes
-    # the herder pushed the target most of the way down the arena, and PX4 ended on the floor, disarmed
-    assert target_moved_m > 2.5, target_moved_m
+    # the herder pushed the target down the arena, and PX4 ended on the floor, disarmed. Not "most of the way":
+    # a flight may end in a site-change failsafe part of the way (two of five in one bench run, docs/px4.md)
+    assert target_moved_m > 1.0, target_moved_m
     assert outcome.phase in (Phase.DONE, Phase.FAILSAFE)
     assert not recorder.samples[-1].armed and -recorder.samples[-1].position_ned[2] < 0.05
     assert rtf is not None and rtf > 0.8  # PX4 kept (about) real time
