@@ -11,7 +11,9 @@ thesis experiment scenario against it. Two figures, against the issue's targets:
 * the interval between fresh setpoints as they arrive at the simulator's vehicle (MAVSDK's own
   20 Hz re-sends of an unchanged setpoint are not counted; sim.setpoint_timing, while in OFFBOARD):
   deviation from the nominal 20 ms at 50 Hz, p50 and p99; target p99 <= 5 ms; and the same at the
-  hand-off to MAVSDK, which tells the service's part from the transport's and the simulator's.
+  hand-off to MAVSDK, which tells the service's part from the transport's and the simulator's. Its p99.9
+  and max over the whole stream are the mission's constant holds (the waiting point, the landing spot:
+  MAVSDK re-sends them, and they are not fresh), so they are printed again for the herding phase alone.
 
 The peer for the interval is the nominal period itself (a perfect clock), and the frame-driven loop this
 clock replaced (issue 13 measured its p99 deviation at 5.9-6.5 ms and its frame-arrival-to-setpoint p99 at
@@ -24,14 +26,16 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
 from gcs.config import ServiceSettings
-from gcs.mission import COMPUTE_LEAD_S, MissionRequest
+from gcs.mission import COMPUTE_LEAD_S, MissionRequest, Phase
 from gcs.service import HerdingService
 from herd.simulator import (
     UdpSimControl,
@@ -82,21 +86,29 @@ async def main_async(args) -> None:
         else:
             await service.start()
         record = await service.start_mission(MissionRequest(scenario))
+        herding = asyncio.create_task(herding_window(record))
         if args.seconds > 0:
             await asyncio.sleep(args.seconds)
             record.mission.stop()
         outcome = await record.task
+        herd_from, herd_to = await herding
         print(f"mission ended {outcome.phase.value}: {outcome.reason}")
         if not record.mission.latency_log:
             print("no setpoints were streamed (the mission ended before offboard): run longer")
             return
         pairs = np.array(list(record.mission.latency_log))
         latency_ms = (pairs[:, 1] - pairs[:, 0]) * 1e3
-        # at the vehicle: fresh setpoints while in OFFBOARD (sim.setpoint_timing), over the whole stream
-        if sim is not None:
-            at_vehicle = sim.call(lambda: sim.runner.vehicle.fresh_setpoints.summary(nominal_s=nominal_ms / 1e3))
-        else:
-            at_vehicle = await UdpSimControl(control_port).setpoint_timing(nominal_s=nominal_ms / 1e3)
+        # at the vehicle: fresh setpoints while in OFFBOARD (sim.setpoint_timing), over the whole stream, and
+        # while herding alone: before and after it the mission holds a constant setpoint at times (the waiting
+        # point, the landing spot), which MAVSDK re-sends and the vehicle does not count as fresh.
+        async def vehicle_timing(from_s=None, to_s=None) -> dict:
+            window = {"from_s": -math.inf if from_s is None else from_s, "to_s": math.inf if to_s is None else to_s}
+            if sim is not None:
+                return sim.call(lambda: sim.runner.vehicle.fresh_setpoints.summary(nominal_s=nominal_ms / 1e3,
+                                                                                    **window))
+            return await UdpSimControl(control_port).setpoint_timing(from_s, to_s, nominal_s=nominal_ms / 1e3)
+        at_vehicle = await vehicle_timing()
+        while_herding = await vehicle_timing(herd_from, herd_to) if herd_from is not None else None
         print(f"\nsetpoint rate {args.rate_hz:g} Hz, mocap {args.mocap_hz:g} Hz, simulator in a {args.simulator}"
               f"{'' if args.sim_nice is None or sim is not None else f' at nice {args.sim_nice}'}, control_nice "
               f"{args.control_nice}; "
@@ -107,9 +119,15 @@ async def main_async(args) -> None:
         p99_dev = float(at_vehicle["deviation_p99_s"]) * 1e3
         print(f"| control tick -> setpoint handed to MAVSDK | {percentiles(latency_ms)} | p99 <= 2 ms | "
               f"{p99_lat / 2.0:.2f} |")
-        print(f"| fresh setpoint interval at the vehicle | p50 {at_vehicle['p50_s'] * 1e3:.2f} ms, p99 "
+        print(f"| fresh setpoint interval at the vehicle, whole stream (a setpoint held constant, at the waiting "
+              f"point or the landing spot, is not fresh: its p99.9 and max are those holds) | p50 "
+              f"{at_vehicle['p50_s'] * 1e3:.2f} ms, p99 "
               f"{at_vehicle['p99_s'] * 1e3:.2f} ms, p99.9 {at_vehicle['p999_s'] * 1e3:.2f} ms, max "
               f"{at_vehicle['max_s'] * 1e3:.2f} ms (n = {at_vehicle['n']}) | {nominal_ms:.1f} ms | - |")
+        if while_herding and while_herding.get("n"):
+            print(f"| the same while herding | p50 {while_herding['p50_s'] * 1e3:.2f} ms, p99 "
+                  f"{while_herding['p99_s'] * 1e3:.2f} ms, p99.9 {while_herding['p999_s'] * 1e3:.2f} ms, max "
+                  f"{while_herding['max_s'] * 1e3:.2f} ms (n = {while_herding['n']}) | {nominal_ms:.1f} ms | - |")
         handoff_ms = np.diff(pairs[:, 1]) * 1e3
         handoff_ms = handoff_ms[handoff_ms < 10 * nominal_ms]  # the streaming phases, not the gaps between them
         handoff_dev_ms = np.abs(handoff_ms - nominal_ms)
@@ -131,6 +149,18 @@ async def main_async(args) -> None:
             sim.stop()
         if proc is not None:
             stop_simulator(proc)
+
+
+async def herding_window(record) -> tuple[float | None, float | None]:
+    """The monotonic instants the mission entered and left its herding phase (None if it never herded)."""
+    start = None
+    while not record.task.done():
+        if record.phase == Phase.HERDING and start is None:
+            start = time.monotonic()
+        elif start is not None and record.phase != Phase.HERDING:
+            return start, time.monotonic()
+        await asyncio.sleep(0.02)
+    return start, (None if start is None else time.monotonic())
 
 
 def main() -> None:
