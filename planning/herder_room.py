@@ -50,8 +50,8 @@ def allowed_headings(grid: Grid, obstacles: list[Obstacle], room: HerderRoom) ->
     heading ``a`` (allowed), or halfway between headings ``a`` and ``a + 1`` (turning).
 
     A smooth curve through the nodes turns gradually: at the corner of a 45-degree turn it points halfway
-    between the two headings, where neither heading's capsule looks (the herder then passed 0.84-0.93 m
-    from a sheet the lattice kept 0.95 m from). The search asks for ``turning`` at every turn's corner.
+    between the two headings, where neither heading's capsule looks (the herder then came 0.02-0.20 m
+    inside the room the lattice had kept). The search asks for ``turning`` at every turn's corner.
     The capsules are grown by a quarter cell, so the curve has that much slack for the exact checks that
     follow.
     """

@@ -434,12 +434,10 @@ def _path_points(grid: Grid, cells: np.ndarray, start_xy, goal_xy) -> np.ndarray
 
     Each end's offset from its cell's centre fades out over :data:`END_BLEND_M` of path, so the first and
     last moves keep their headings. Moving only the end node turned the curve's first tangent by up to
-    25 degrees at 0.1 m cells, and the herder waiting behind the target swung 0.2-0.4 m towards a sheet
+    25 degrees at 0.1 m cells, and the herder waiting behind the target swung 0.1-0.4 m towards a sheet
     the search had kept clear. Every node stays inside its own cell.
     """
     points = grid.centres_of(cells)
-    if len(points) < 2:
-        return np.array([start_xy, goal_xy], dtype=float)
     s = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))))
     blend_m = min(END_BLEND_M, s[-1] / 2.0)
     if blend_m <= 0.0:
