@@ -145,6 +145,47 @@ def test_the_shipped_layout_is_the_one_the_code_makes():
     assert json.loads((ROOT / "docs" / "foxglove-layout.json").read_text()) == json.loads(layout())
 
 
+def children_of(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` now (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def wait_gone(pids: list[int], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    for pid in pids:
+        while True:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            assert time.monotonic() < deadline, f"{what} (pid {pid}) outlived the killed herd serve"
+            time.sleep(0.1)
+
+
+def test_herd_serve_killed_alone_leaves_no_worker_nor_simulator_behind(served):
+    """SIGKILL to herd serve's own pid (a crash, the OOM killer), not its process group: its plan workers
+    held their own pool's pipes open and stayed behind, one per pool, 72 MB each."""
+    proc, url, _, lines = served
+    wait_ready(url, proc, lines, 30)
+    made = httpx.post(f"{url}/api/v1/plans", headers=AUTH, json={}, timeout=60)
+    assert made.status_code in (200, 201), made.text  # planned in a worker process
+    children = children_of(proc.pid)
+    simulator = sim_pid(lines)
+    workers = [pid for pid in children if pid != simulator]
+    assert simulator in children and workers, (children, simulator)
+    proc.kill()
+    proc.wait(10)
+    wait_gone([simulator, *workers], 10, "a child")
+
+
 def test_a_killed_herd_serve_leaves_no_simulator_behind(served):
     proc, url, _, lines = served
     wait_ready(url, proc, lines, 30)
