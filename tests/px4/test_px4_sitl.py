@@ -18,6 +18,7 @@ import time
 import pytest
 
 from gcs.mission import MissionRequest, Phase
+from gcs.rules import FAILSAFE_HOLD_S
 from sim.px4_sitl import _instance_in_use
 
 from support.px4 import (
@@ -117,17 +118,26 @@ def test_stop_holds_then_lands_and_emergency_lands_at_once(tmp_path, how):
             record.mission.stop() if how == "stop" else record.mission.emergency_land()
             outcome = await asyncio.wait_for(record.task, 60)
             await until(lambda: not px4.observer.armed, 30, "PX4 disarmed after landing", px4)
-        return outcome, recorder.mode_changes(t_command), t_command
+        events = list(record.recorder.events)
+        return outcome, recorder.mode_changes(t_command), t_command, events
 
-    outcome, changes, t_command = fly(tmp_path, body)
+    outcome, changes, t_command, events = fly(tmp_path, body)
     modes = [s.mode for s in changes]
     assert outcome.phase == Phase.ABORTED and (how in outcome.reason), outcome
     assert "LAND" in modes and not changes[-1].armed and -changes[-1].position_ned[2] < 0.05, changes
+    # The service's own record of the command and of its LAND (the landing phase): PX4's 1 Hz heartbeat is too
+    # coarse to time a hold by. Both ways leave offboard through HOLD first (MAVSDK's offboard stop is what ends
+    # its re-sends of the last setpoint); a stop holds there FAILSAFE_HOLD_S, an emergency land not at all.
+    commanded = next(e.t_s for e in events if e.kind == "command")
+    landing = next(e.t_s for e in events if e.kind == "phase" and e.message == Phase.LANDING.value)
+    print(f"\n{how}: the landing began {landing - commanded:.2f} s after the command; PX4's modes {modes}")
     if how == "stop":
         assert "HOLD" in modes and modes.index("HOLD") < modes.index("LAND"), modes
+        assert landing - commanded >= FAILSAFE_HOLD_S - 0.05, (landing - commanded, events)
     else:
         land = next(s for s in changes if s.mode == "LAND")
-        assert "HOLD" not in modes[:modes.index("LAND")], modes
+        assert set(modes[1:modes.index("LAND")]) <= {"HOLD"}, modes  # at most the moment of leaving offboard
+        assert landing - commanded < 0.5, (landing - commanded, events)
         assert land.t_s - t_command < 2.5  # PX4's 1 Hz heartbeat shows it within a second of the command
 
 
