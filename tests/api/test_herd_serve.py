@@ -192,11 +192,4 @@ def test_a_killed_herd_serve_leaves_no_simulator_behind(served):
     pid = sim_pid(lines)
     os.killpg(proc.pid, signal.SIGKILL)  # herd serve's own process group: the simulator runs in its own
     proc.wait(10)
-    deadline = time.monotonic() + 10
-    while True:
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            break
-        assert time.monotonic() < deadline, f"the simulator (pid {pid}) outlived the killed herd serve"
-        time.sleep(0.1)
+    wait_gone([pid], 10, "the simulator")
