@@ -46,7 +46,9 @@ async def test_a_4m_cell_cost_map_during_herding_does_not_trip_the_watchdog(tmp_
     live = await asyncio.to_thread(LiveServer(tmp_path / "data", token=TOKEN).start)
     try:
         async with httpx.AsyncClient(base_url=live.url, timeout=120, headers=AUTH) as client:
-            big = await client.post("/api/v1/plans", json={"scenario": four_million_cells()})
+            # the setup, not what is tested: beside four CPU-bound processes the planner (at nice +10) took over
+            # 120 s for these 4 M cells once
+            big = await client.post("/api/v1/plans", json={"scenario": four_million_cells()}, timeout=600)
             assert big.status_code == 201, big.text
             big_id = big.json()["id"]
             plan = await client.post("/api/v1/plans", json={})
