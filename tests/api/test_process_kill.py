@@ -95,10 +95,3 @@ async def test_sigkill_mid_mission_failsafe_at_the_vehicle_and_telemetry_kept_an
         for proc in (service, restarted, sim):  # SIGTERM, then SIGKILL if it lingers
             if proc is not None:
                 stop_simulator(proc)
-        if service is not None:
-            # The SIGKILLed service's planner worker outlives it (a ProcessPoolExecutor worker holds its own
-            # queue's write end, so it never sees EOF); it is in the service's session: end it with the group.
-            try:
-                os.killpg(service.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
