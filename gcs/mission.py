@@ -671,9 +671,10 @@ class Mission:
             raise MissionAborted(f"mocap: {problem}", Phase.FAILSAFE)
         now = time.monotonic()
         for name in (self.scenario.herder.name, self.scenario.target.name):
-            age = self.mocap.body(name).age_s(now)
+            body = self.mocap.body(name)
+            age = body.age_s(now)
             if age > self.staleness.hold_after_s:
-                raise MissionAborted(f"mocap lost {name} for {age:.2f} s", Phase.FAILSAFE,
+                raise MissionAborted(f"mocap lost {name} for {age:.2f} s ({body.why_stale()})", Phase.FAILSAFE,
                                      hold_s=max(0.0, self.staleness.land_after_s - age))
         if site and self.plan is not None:  # a sheet moved (by the herder, a draught, a hand) or put down
             changed = self.site.mismatch(self.scenario.target.name, planned_sheets(self.plan.obstacles),
@@ -768,3 +769,4 @@ def _floats2(v) -> tuple[float, float]:
 
 def _floats3(v) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
+

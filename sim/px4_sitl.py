@@ -62,6 +62,7 @@ HERDER_MASS_KG = QuadrotorParams().mass_kg  # the simulator's herder: Bebop-clas
 SIH_DEFAULT_MASS_KG = 1.0  # SIH_MASS default: the airframe SIH's other defaults are tuned for
 STARTED_LINE = "Startup script returned successfully"
 ALREADY_RUNNING_LINE = "PX4 server already running"
+TRUTH_GAP_WARNING_S = 0.2  # a silence of PX4's 200 Hz ground truth worth a warning (it pauses 40 ms at times)
 
 
 class Px4Error(RuntimeError):
@@ -523,6 +524,7 @@ class GroundTruthReader:
         self._last_truth_s: float | None = None
         self._estimate_attitude = np.array([1.0, 0.0, 0.0, 0.0])
         self._truth_times: deque[float] = deque(maxlen=100)
+        self.truth_gaps: deque[tuple[float, float]] = deque(maxlen=100)  # (monotonic, seconds) of each silence
         self._task: asyncio.Task | None = None
 
     @property
@@ -655,6 +657,10 @@ class GroundTruthReader:
         self._thrust_n += alpha * (self._thrust_sp_n - self._thrust_n)
 
     def _on_hil_state_quaternion(self, msg, now: float) -> None:
+        if self._truth_times and now - self._truth_times[-1] > TRUTH_GAP_WARNING_S:
+            self.truth_gaps.append((now, now - self._truth_times[-1]))
+            log.warning("no ground truth from PX4 for %.2f s (the machine is busy, or PX4 stalled)",
+                        now - self._truth_times[-1])
         self._truth_times.append(now)
         ref = self.reference
         if ref is None:

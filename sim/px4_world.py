@@ -38,7 +38,9 @@ from sim.runner import HerderState, SimConfig, WorldRunner, herder_start_ned
 
 log = logging.getLogger(__name__)
 
-STALE_AFTER_S = 0.5  # no state from PX4 this long: the herder is reported as not tracked
+# No state from PX4 this long: it has stopped, and the herder is reported as not tracked. A shorter silence is a
+# busy machine's: SIH's physics paused with PX4, and a mocap still sees the vehicle where it is.
+STALE_AFTER_S = 2.0
 SLOW_RTF = 0.9  # PX4's real-time factor below this is worth a warning
 
 

@@ -79,6 +79,11 @@ class BodyState(NamedTuple):
         """Seconds since the last valid sample arrived (inf if none yet)."""
         return now_s - self.stamp_s
 
+    def why_stale(self) -> str:
+        """Why the pose is old: the body is in the frames but not tracked (occluded markers, a pose the ingest
+        found implausible), or not in them at all (an asset disabled or renamed in Motive, a stalled stream)."""
+        return "in the frames, not tracked" if self.seen_s > self.stamp_s else "not in the frames"
+
     def is_stale(self, now_s: float, limit_s: float) -> bool:
         """True when the last valid sample is older than ``limit_s`` (or there is none)."""
         return now_s - self.stamp_s > limit_s

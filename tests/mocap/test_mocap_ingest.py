@@ -185,3 +185,13 @@ def test_velocity_filter_reduces_noise_as_documented():
     predicted = a * sigma_m / dt_s * math.sqrt(2 / (2 - a))  # the docstring's figure
     measured = np.std(np.array(velocities[100:]), axis=0)
     assert measured == pytest.approx([predicted] * 3, rel=0.1)
+
+
+def test_a_stale_body_says_whether_it_is_in_the_frames_untracked_or_not_in_them():
+    track = BodyTrack()
+    q = (1.0, 0.0, 0.0, 0.0)
+    state = track.update_valid(1, "herder", (0.0, 0.0, -1.0), q, 0.0, 10.0, 1)
+    assert state.why_stale() == "not in the frames"  # no later frame carried it
+    state = track.update_invalid(1, "herder", 10.3, 37)
+    assert state.age_s(10.3) == pytest.approx(0.3) and state.why_stale() == "in the frames, not tracked"
+    assert track.update_valid(1, "herder", (0.0, 0.0, -1.0), q, 0.31, 10.31, 38).why_stale() == "not in the frames"

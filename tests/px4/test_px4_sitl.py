@@ -86,16 +86,16 @@ def test_the_thesis_experiment_herded_through_px4(tmp_path):
         phases = [e.message for e in px4.service.store.events(record.id) if e.kind == "phase"]
         target = px4.service.mocap.body(px4.scenario.target.name).position_ned
         moved = float(((target[0] - px4.scenario.target.x_m) ** 2 + (target[1] - px4.scenario.target.y_m) ** 2) ** 0.5)
-        return outcome, score, phases, recorder, moved, px4.real_time_factor
+        return outcome, score, phases, recorder, moved, px4.real_time_factor, px4.world_warnings()
 
-    outcome, score, phases, recorder, target_moved_m, rtf = fly(tmp_path, body)
+    outcome, score, phases, recorder, target_moved_m, rtf, world_warnings = fly(tmp_path, body)
     print(f"\nPX4 herded the thesis experiment: {outcome.phase.value} ({outcome.reason}), "
           f"RMS {score.rms_error_m:.3f} m, "
           f"largest untargeted displacement {score.max_sheet_displacement_m:.3f} m, PX4 real time x{rtf:.2f}")
     # every step of a lab mission ran on PX4: take-off, offboard, herding, landing
     assert phases[:3] == ["preflight", "arming and climbing to 1 m", "positioning"], phases
     # the last phase: "done", or a failsafe's reason with how the vehicle came down ("...; landed and disarmed")
-    assert any(p.startswith("herding for") for p in phases), phases
+    assert any(p.startswith("herding for") for p in phases), (phases, world_warnings)
     assert phases[-1] == "done" or phases[-1].startswith(outcome.reason), (phases[-1], outcome)
     modes = [s.mode for s in recorder.mode_changes()]
     assert "TAKEOFF" in modes and "OFFBOARD" in modes and "LAND" in modes, modes

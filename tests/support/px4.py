@@ -232,6 +232,11 @@ class Px4Stack:
         return (f"PX4 {self.observer.mode}, {'armed' if self.observer.armed else 'disarmed'}, height {height}, "
                 f"real time x{self.real_time_factor}; its console ends:\n{console}")
 
+    def world_warnings(self) -> list[str]:
+        """The coupled world's warnings so far (PX4 silences, a slow real-time factor): for a failed flight."""
+        log = self.world_log.read_text(errors="replace") if self.world_log.is_file() else ""
+        return [line for line in log.splitlines() if "WARNING" in line or "ERROR" in line][-20:]
+
     def _px4_console(self) -> str:
         path = self.work_dir / "px4.log"
         return path.read_text(errors="replace") if path.is_file() else ""
