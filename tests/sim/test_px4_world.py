@@ -5,6 +5,7 @@ import numpy as np
 
 from sim.px4_sitl import HerderTruth
 from sim.px4_world import STALE_AFTER_S, Px4Options, Px4Runner
+
 from support.px4 import load_scenario
 
 
