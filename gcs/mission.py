@@ -769,4 +769,3 @@ def _floats2(v) -> tuple[float, float]:
 
 def _floats3(v) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
-

@@ -62,7 +62,7 @@ HERDER_MASS_KG = QuadrotorParams().mass_kg  # the simulator's herder: Bebop-clas
 SIH_DEFAULT_MASS_KG = 1.0  # SIH_MASS default: the airframe SIH's other defaults are tuned for
 STARTED_LINE = "Startup script returned successfully"
 ALREADY_RUNNING_LINE = "PX4 server already running"
-TRUTH_GAP_WARNING_S = 0.2  # a silence of PX4's 200 Hz ground truth worth a warning (it pauses 40 ms at times)
+TRUTH_GAP_WARNING_S = 0.2  # a ground-truth silence worth a warning (the ~125 Hz stream pauses 40-70 ms at times)
 
 
 class Px4Error(RuntimeError):
