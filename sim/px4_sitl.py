@@ -657,10 +657,10 @@ class GroundTruthReader:
         self._thrust_n += alpha * (self._thrust_sp_n - self._thrust_n)
 
     def _on_hil_state_quaternion(self, msg, now: float) -> None:
-        if self._truth_times and now - self._truth_times[-1] > TRUTH_GAP_WARNING_S:
-            self.truth_gaps.append((now, now - self._truth_times[-1]))
-            log.warning("no ground truth from PX4 for %.2f s (the machine is busy, or PX4 stalled)",
-                        now - self._truth_times[-1])
+        gap_s = now - self._truth_times[-1] if self._truth_times else 0.0
+        if gap_s > TRUTH_GAP_WARNING_S:
+            self.truth_gaps.append((now, gap_s))
+            log.warning("no ground truth from PX4 for %.2f s (the machine is busy, or PX4 stalled)", gap_s)
         self._truth_times.append(now)
         ref = self.reference
         if ref is None:
