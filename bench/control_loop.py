@@ -40,7 +40,6 @@ from gcs.service import HerdingService
 from herd.simulator import (
     UdpSimControl,
     connect_when_ready,
-    free_udp_port,
     sim_profile,
     start_simulator,
     stop_simulator,
@@ -61,7 +60,7 @@ def percentiles(values_ms: np.ndarray) -> str:
 async def main_async(args) -> None:
     scenario_path = ROOT / "scenarios" / "thesis_experiment.json"
     scenario = Scenario.model_validate_json(scenario_path.read_text())
-    ports, control_port = SimPorts.free(), free_udp_port()
+    ports, control_port = SimPorts.free_with_control()
     sim = proc = None
     if args.simulator == "thread":
         sim = SimThread(scenario, SimConfig(mavlink_port=ports.mavlink, gcs_port=ports.gcs,

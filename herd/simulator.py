@@ -7,7 +7,6 @@ from __future__ import annotations
 import asyncio
 import itertools
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,15 +16,13 @@ from gcs.config import Profile, ServiceSettings, VehicleLinkSettings
 from gcs.service import HerdingService
 from gcs.sim_control import SimControlError
 from sim import control
-from sim.ports import SimPorts
+from sim.ports import SimPorts, free_loopback_ports
 from telemetry.mocap.client import MocapSettings
 
 
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that nothing is bound to right now (e.g. for the simulator's control port)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_loopback_ports(1)[0]
 
 
 def _die_with_parent() -> None:

@@ -74,6 +74,7 @@ import numpy as np
 
 from protocol.axes import AxisMap, axis_map
 from protocol.natnet import HEADER, HEADER_SIZE, SERVER_NAME_SIZE, MessageId, encode_packet
+from sim.ports import free_loopback_ports
 
 log = logging.getLogger(__name__)
 
@@ -214,13 +215,6 @@ def encode_frame(
     )
     parts.append(_I32.pack(0))  # end-of-data tag
     return encode_packet(MessageId.FRAMEOFDATA, b"".join(parts))
-
-
-def _free_port(host: str) -> int:
-    """A UDP port on ``host`` that nothing is bound to right now (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind((host, 0))
-        return int(probe.getsockname()[1])
 
 
 def _rotation_noise(rng: np.random.Generator, sigma_rad: float) -> tuple[float, float, float, float]:
@@ -404,7 +398,7 @@ class NatNetServer:
                 self._data = await self._open_multicast_data_socket()
                 self.data_port = self._data.get_extra_info("sockname")[1]
             elif self.data_port == 0:
-                self.data_port = _free_port(self.host)  # announced only: clients bind it
+                (self.data_port,) = free_loopback_ports(1, host=self.host)  # announced only: clients bind it
         except BaseException:
             self._command.close()
             raise

@@ -9,28 +9,17 @@ from pathlib import Path
 
 import pytest
 
+from sim.ports import free_loopback_ports
+
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    """A port on 127.0.0.1 that nothing is bound to right now (the OS picks it)."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
 def udp_ports():
     """Call it to get n distinct free UDP ports on loopback."""
 
-    def take(n: int) -> list[int]:
-        ports: set[int] = set()
-        while len(ports) < n:
-            ports.add(free_port())
-        return sorted(ports)
-
-    return take
+    return free_loopback_ports
 
 
 @pytest.fixture

@@ -66,10 +66,10 @@ def serve(
     token, where = load_or_create_token(settings.data_dir, settings.api_token)
     sim_process = None
     if settings.profile == "sim" and simulator:
-        from herd.simulator import UdpSimControl, free_udp_port, sim_profile, start_simulator
+        from herd.simulator import UdpSimControl, sim_profile, start_simulator
         from sim.ports import SimPorts
 
-        ports, control_port = SimPorts.free(), free_udp_port()
+        ports, control_port = SimPorts.free_with_control()
         log_file = settings.data_dir / "sim.log"
         sim_process = start_simulator(settings.scenario, ports, log_file, seed=seed, control_port=control_port,
                                       die_with_parent=True)

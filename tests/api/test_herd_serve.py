@@ -24,6 +24,7 @@ import httpx
 import pytest
 import websockets
 
+from sim.ports import free_loopback_ports
 from telemetry.recording.foxglove_messages import SCHEMAS, topics
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.integration]
@@ -34,16 +35,11 @@ SHEETS = ["sheet1", "sheet2", "sheet3"]
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def served(tmp_path):
     """``herd serve --profile sim`` in a subprocess; yields (process, URL, Foxglove port, output lines)."""
-    port, foxglove_port = free_tcp_port(), free_tcp_port()
+    # Both picked at once: picked one after the other they were once the same port (CI, stop 22).
+    port, foxglove_port = free_loopback_ports(2, socket.SOCK_STREAM)
     env = {**os.environ, "HERD_DATA_DIR": str(tmp_path / "data"), "HERD_API_TOKEN": TOKEN}
     herd = Path(sys.executable).with_name("herd")
     proc = subprocess.Popen([str(herd), "serve", "--profile", "sim", "--port", str(port), "--foxglove-port",

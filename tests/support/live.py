@@ -24,21 +24,14 @@ import uvicorn
 from api.app import create_app
 from gcs.config import ServiceSettings
 from gcs.service import HerdingService
-from herd.simulator import UdpSimControl, free_udp_port, sim_profile, start_simulator, stop_simulator
+from herd.simulator import UdpSimControl, sim_profile, start_simulator, stop_simulator
 from planning.scenario import Scenario
-from sim.ports import SimPorts
+from sim.ports import SimPorts, free_loopback_ports
 from sim.runner import SimConfig
 from sim.thread import SimThread
 
 # The repository's scenario (the stack is for tests, benchmarks and a look at the web client).
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "thesis_experiment.json"
-
-
-def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now (for the HTTP server)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -67,7 +60,7 @@ class LiveServer:
         return f"http://127.0.0.1:{self.port}"
 
     def start(self, ready_timeout_s: float = 30.0) -> "LiveServer":
-        ports, control_port = SimPorts.free(), free_udp_port()
+        ports, control_port = SimPorts.free_with_control()
         self.control_port = control_port
         scenario = Scenario.model_validate_json(self.scenario_path.read_text())
         if self.simulator == "process":
@@ -85,7 +78,7 @@ class LiveServer:
                                  recorder_factory=self.recorder_factory, sim_control=UdpSimControl(control_port))
         app = self.app = create_app(settings, service=service, api_token=self.token, read_token=self.read_token,
                                     companions=self.companions)
-        self.port = free_tcp_port()
+        (self.port,) = free_loopback_ports(1, socket.SOCK_STREAM)
         self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=self.port, log_level="warning"))
         self.thread = threading.Thread(target=self._serve, name="uvicorn", daemon=True)
         self.thread.start()
