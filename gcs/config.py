@@ -44,7 +44,12 @@ class VehicleLinkSettings(BaseModel):
         default=0.3, gt=0, le=1.0, description="Take-off is done once the height has settled within this of the "
                                                "herding height (or PX4 reports it complete); offboard then flies "
                                                "the exact height.")
-    forward_mocap: bool = Field(default=False, description="Send the herder's mocap pose to PX4 (indoor flight).")
+    forward_mocap: bool = Field(default=False, description=(
+        "Send the herder's mocap pose to PX4 (indoor flight). Off when `herd relay` forwards it instead."))
+    relay_url: str | None = Field(default=None, description=(
+        "`herd relay`'s own MAVSDK URL to the same vehicle: a link apart from `url`, so that the mocap reaches "
+        "PX4 when the service is down (sitl: PX4's onboard-payload link; lab: a second telemetry port or a "
+        "MAVLink router endpoint)."))
     mocap_forward_message: Literal["odometry", "vision_position_estimate"] = Field(
         default="odometry", description="odometry: ODOMETRY in LOCAL_NED with velocity (what PX4's EKF2 fuses best); "
                                         "vision_position_estimate: position and attitude only.")
@@ -111,7 +116,8 @@ def _default_profiles() -> dict[str, Profile]:
     return {
         "sim": Profile(vehicle=VehicleLinkSettings(url="udpin://127.0.0.1:14540")),
         "sitl": Profile(vehicle=VehicleLinkSettings(url="udpin://0.0.0.0:14540", connect_timeout_s=30.0,
-                                                    forward_mocap=True, global_origin=INDOOR_ORIGIN)),
+                                                    forward_mocap=True, global_origin=INDOOR_ORIGIN,
+                                                    relay_url="udpin://0.0.0.0:14030")),
         "lab": Profile(vehicle=VehicleLinkSettings(url="serial:///dev/ttyACM0:921600", forward_mocap=True,
                                                    global_origin=INDOOR_ORIGIN)),
     }

@@ -59,6 +59,7 @@ from gcs.config import Profile, ServiceSettings
 from gcs.control_loop import ControlLoop, freeze_heap
 from gcs.controller import ControllerGains
 from gcs.errors import Conflict, Invalid, MissionConflict, NotFound, Unavailable
+from gcs.forwarding import MocapForwarder
 from gcs.link import VehicleLink, VehicleLinkError, VehicleState
 from gcs.metrics import ControlHistograms
 from gcs.mission import Mission, MissionOutcome, MissionRequest, MissionTimings, Phase
@@ -238,7 +239,7 @@ class HerdingService:
         self.missions: dict[int, MissionRecord] = {}
         self._ids = itertools.count(1)
         self._forward_task: asyncio.Task | None = None
-        self._origin_pending = True  # PX4's estimator origin is checked once per connection (mocap forwarding)
+        self.forwarder = MocapForwarder(self.link, self.mocap, self.profile.vehicle, self._forwarded_body)
         self._connector: asyncio.Task | None = None
         self._lock = asyncio.Lock()
         self._problems: dict[str, str] = {}
@@ -328,7 +329,7 @@ class HerdingService:
 
     def _start_forwarding(self) -> None:
         if self.profile.vehicle.forward_mocap and self._forward_task is None:
-            self._forward_task = asyncio.create_task(self._forward_mocap(), name="mocap-forward")
+            self._forward_task = asyncio.create_task(self.forwarder.run(), name="mocap-forward")
 
     async def stop(self) -> None:
         active = self.active_mission()
@@ -459,7 +460,7 @@ class HerdingService:
     def _on_link_change(self, connected: bool) -> None:
         message = "vehicle link back (reconnected)" if connected else "vehicle link lost (no heartbeat)"
         if not connected:
-            self._origin_pending = True  # a vehicle that comes back may have rebooted
+            self.forwarder.link_lost()
         self.events.append((time.time(), message))
         log.warning("%s", message)
         active = self.active_mission()
@@ -925,34 +926,10 @@ class HerdingService:
         except KeyError:
             raise NotFound("mission_not_found", f"no mission {mission_id}") from None
 
-    async def _forward_mocap(self) -> None:
-        """The herder's pose to PX4 at the configured rate (lab and sitl profiles: PX4 flies on mocap).
-
-        Before the first pose on each connection, PX4 gets a global origin if it has none (``global_origin``).
-        """
-        settings = self.profile.vehicle
-        period = 1.0 / settings.mocap_forward_rate_hz
-        while True:
-            await asyncio.sleep(period)
-            if self._origin_pending and settings.global_origin is not None and self.link.state.connected:
-                try:
-                    if await self.link.ensure_global_origin(*settings.global_origin):
-                        log.info("gave PX4's estimator the global origin %s (it had none)", settings.global_origin)
-                    self._origin_pending = False
-                except VehicleLinkError as exc:
-                    log.warning("%s; retrying", exc)
-                    continue
-            active = self.active_mission()
-            name = active.request.scenario.herder.name if active is not None else self.settings.herder_body
-            if name not in self.mocap.bodies:
-                continue
-            body = self.mocap.body(name)
-            if body.is_stale(time.monotonic(), 0.1) or not self.link.state.connected:
-                continue
-            try:
-                await self.link.forward_mocap(body.position_ned, body.quaternion_wxyz, body.velocity_ned)
-            except Exception:
-                log.exception("mocap forwarding failed")
+    def _forwarded_body(self) -> str:
+        """The rigid body PX4 flies on: the active mission's herder, else the site's (``herder_body``)."""
+        active = self.active_mission()
+        return active.request.scenario.herder.name if active is not None else self.settings.herder_body
 
 
 AIRBORNE_PROBLEM = "vehicle airborne without a mission: land it"

@@ -12,6 +12,7 @@ from herd.commands.layouts import layouts
 from herd.commands.missions import export, missions, score
 from herd.commands.mocap import mocap
 from herd.commands.plan import plan
+from herd.commands.relay import relay
 from herd.commands.serve import serve
 from herd.commands.tune import tune
 from sim.cli import sim
@@ -36,6 +37,7 @@ app.command("evaluate")(evaluate)
 app.add_typer(layouts, name="layouts")
 app.command("tune")(tune)
 app.command("serve")(serve)
+app.command("relay")(relay)
 
 
 def main() -> None:

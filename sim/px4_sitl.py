@@ -98,9 +98,19 @@ class Px4Ports:
         return 19410 + self.instance
 
     @property
+    def payload_remote(self) -> int:  # PX4's onboard-payload link sends here: ``herd relay``'s link
+        return 14030 + self.instance
+
+    @property
     def service_url(self) -> str:
         """The MAVSDK URL of the ``sitl`` profile for this instance."""
         return f"udpin://0.0.0.0:{self.offboard_remote}"
+
+    @property
+    def relay_url(self) -> str:
+        """The MAVSDK URL ``herd relay`` forwards the mocap over for this instance (the ``sitl`` profile's
+        ``relay_url`` for instance 0)."""
+        return f"udpin://0.0.0.0:{self.payload_remote}"
 
 
 # -- the installation ------------------------------------------------------------------------------

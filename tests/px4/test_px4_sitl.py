@@ -143,17 +143,19 @@ def test_stop_holds_then_lands_and_emergency_lands_at_once(tmp_path, how):
 
 @pytest.mark.realtime
 def test_a_killed_service_leaves_px4_landing_not_climbing_then_a_new_mission_switches_to_hold(tmp_path):
-    """SIGKILL ``herd serve`` mid-herding: setpoints and forwarded mocap stop; with the lab's parameters PX4
-    lands (COM_OBL_RC_ACT 4) within 5 s, never above the herding height + 0.3 m. After that failsafe PX4
-    shows OFFBOARD again and refuses to arm; the next mission switches it to Hold first, and flies.
+    """SIGKILL ``herd serve`` mid-herding: setpoints stop; with the lab's set-up (parameters, and ``herd relay``
+    forwarding the mocap apart from the service) PX4 lands (COM_OBL_RC_ACT 4) within 5 s, never above the
+    herding height + 0.3 m, and disarms on the floor by itself. After that failsafe PX4 shows OFFBOARD again
+    and refuses to arm; the restarted service's next mission switches it to Hold first, and flies.
 
-    The forwarded mocap died with the service, so PX4's land detector has no position to go by: it may
-    disarm late or not at all (docs/vehicle-link.md, section 7). As in a lab, the service is restarted,
-    the mocap reaches PX4 again, and PX4 disarms on the floor."""
+    Without the relay the mocap dies with the service: PX4 then lands on an estimate nothing feeds, goes on
+    blind, and stays armed on the floor until the mocap comes back (docs/lab-setup.md, "When the ground
+    station dies"). With or without it, about one flight in twelve climbs more than 0.3 m as LAND takes
+    over (docs/px4.md): this test fails then, and says so."""
     async def body(px4: Px4Stack):
         loss = await kill_service_mid_herding(px4)
         px4.service = await px4.start_service()
-        await until(lambda: not px4.observer.armed, 60, "PX4 disarmed on the floor once it had mocap again", px4)
+        await until(lambda: not px4.observer.armed, 60, "PX4 disarmed on the floor", px4)
         stuck_in = px4.observer.mode
         await px4.reset_world()  # the sheets back: the first mission left the target where no plan need exist
         await asyncio.sleep(2.0)  # the link's telemetry after the disarm
@@ -174,7 +176,10 @@ def test_a_killed_service_leaves_px4_landing_not_climbing_then_a_new_mission_swi
           f"disarmed on its own {disarmed}")
     assert "LAND" in modes and "RTL" not in modes, modes
     assert loss.landed_after_s is not None and loss.landed_after_s <= 5.0
-    assert loss.max_height_m <= loss.herding_height_m + 0.3
+    assert loss.max_height_m <= loss.herding_height_m + 0.3, (
+        f"PX4 climbed to {loss.max_height_m:.2f} m as its LAND took over: seen in about one SITL flight in twelve, "
+        "cause not found (docs/px4.md, offboard loss)")
+    assert loss.disarmed_after_s is not None  # PX4's land detector had a live position to go by
     assert stuck_in == "OFFBOARD" and shown == "OFFBOARD"  # PX4 went back to the user's mode, disarmed
     assert any("switching it to Hold before arming" in e for e in events), events
     assert "positioning" in events and outcome.phase == Phase.ABORTED, (outcome, events)

@@ -421,19 +421,19 @@ class ServeProcess:
     """``herd serve --profile sitl`` as a process of its own, pointed at the stack's PX4 and NatNet server
     (``args``: more of its options, e.g. ``--px4 PATH`` to have it start PX4 and the world itself)."""
 
-    def __init__(self, stack: Px4Stack, log_name: str = "serve.log", args: tuple[str, ...] = ()) -> None:
+    def __init__(self, stack: Px4Stack, log_name: str = "serve.log", args: tuple[str, ...] = (),
+                 forward_mocap: bool = True) -> None:
         self.stack = stack
         self.args = args
+        self.forward_mocap = forward_mocap  # False: a RelayProcess forwards it
         self.log_file = stack.work_dir / log_name
         self.proc: subprocess.Popen | None = None
         self.url = ""
 
     def start(self, timeout_s: float = 60.0) -> "ServeProcess":
-        env = {k: v for k, v in os.environ.items() if not k.startswith("HERD_")}
-        env.update(PYTHONPATH=str(ROOT), HERD_API_TOKEN=TOKEN, HERD_DATA_DIR=str(self.stack.work_dir / "data"),
-                   HERD_PROFILE="sitl", HERD_SCENARIO=str(ROOT / "scenarios" / "thesis_experiment.json"),
-                   HERD_PROFILES__SITL__VEHICLE__URL=self.stack.ports.service_url)
-        self.stack.work_dir.mkdir(parents=True, exist_ok=True)
+        env = herd_env(self.stack)
+        env.update(HERD_API_TOKEN=TOKEN, HERD_DATA_DIR=str(self.stack.work_dir / "data"),
+                   HERD_PROFILES__SITL__VEHICLE__FORWARD_MOCAP=str(self.forward_mocap).lower())
         self.proc = subprocess.Popen([sys.executable, "-m", "herd.cli", "serve", "--port", "0", *self.args],
                                      cwd=self.stack.work_dir, env=env, stdout=open(self.log_file, "w"),
                                      stderr=subprocess.STDOUT, start_new_session=True)
@@ -457,13 +457,52 @@ class ServeProcess:
         self.proc.wait(10)
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        stop_process(self.proc, signal.SIGTERM)
+
+
+def stop_process(proc: subprocess.Popen | None, sig: int) -> None:
+    """Stop ``proc`` with ``sig`` if it still runs; kill it if it has not stopped 20 s later."""
+    if proc is not None and proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def herd_env(stack: Px4Stack) -> dict[str, str]:
+    """The environment of a ``herd`` command in the ``sitl`` profile, pointed at the stack's PX4 instance."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("HERD_")}
+    env.update(PYTHONPATH=str(ROOT), HERD_PROFILE="sitl",
+               HERD_SCENARIO=str(ROOT / "scenarios" / "thesis_experiment.json"),
+               HERD_PROFILES__SITL__VEHICLE__URL=stack.ports.service_url,
+               HERD_PROFILES__SITL__VEHICLE__RELAY_URL=stack.ports.relay_url)
+    stack.work_dir.mkdir(parents=True, exist_ok=True)
+    return env
+
+
+class RelayProcess:
+    """``herd relay --profile sitl`` as a process of its own: the mocap forwarded to PX4 apart from the service."""
+
+    def __init__(self, stack: Px4Stack, log_name: str = "relay.log") -> None:
+        self.stack = stack
+        self.log_file = stack.work_dir / log_name
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout_s: float = 60.0) -> "RelayProcess":
+        self.proc = subprocess.Popen([sys.executable, "-m", "herd.cli", "relay", "--report-period", "1"],
+                                     cwd=self.stack.work_dir, env=herd_env(self.stack),
+                                     stdout=open(self.log_file, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+        deadline = time.monotonic() + timeout_s
+        while not any(int(n) > 0 for n in re.findall(r"(\d+) poses forwarded", self.log_file.read_text())):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"herd relay did not start forwarding:\n{self.log_file.read_text()[-3000:]}")
+            time.sleep(0.1)
+        return self
+
+    def stop(self) -> None:
+        stop_process(self.proc, signal.SIGINT)
 
 
 @dataclass(frozen=True)
@@ -476,11 +515,16 @@ class OffboardLoss:
     disarmed_after_s: float | None
 
 
-async def kill_service_mid_herding(stack: Px4Stack, herding_s: float = 4.0, watch_s: float = 25.0) -> OffboardLoss:
-    """``herd serve`` flies a mission until ``herding_s`` into herding, is SIGKILLed; PX4 is watched after."""
+async def kill_service_mid_herding(stack: Px4Stack, herding_s: float = 4.0, watch_s: float = 25.0, *,
+                                   relay: bool = True) -> OffboardLoss:
+    """``herd serve`` flies a mission until ``herding_s`` into herding, is SIGKILLed; PX4 is watched after.
+
+    With ``relay``, ``herd relay`` forwards the mocap and lives on (the lab set-up of docs/lab-setup.md);
+    without, the service forwards it and the mocap dies with it."""
     import httpx
 
-    serve = ServeProcess(stack).start()
+    forwarding = RelayProcess(stack).start() if relay else None
+    serve = ServeProcess(stack, forward_mocap=not relay).start()
     try:
         async with httpx.AsyncClient(base_url=serve.url, timeout=20, headers=AUTH) as client:
             await serve.until(client, "/api/v1/health", lambda h: h["ready"], 90, "the service to be ready")
@@ -502,6 +546,8 @@ async def kill_service_mid_herding(stack: Px4Stack, herding_s: float = 4.0, watc
             await asyncio.sleep(0.5)
     finally:
         serve.stop()
+        if forwarding is not None:
+            forwarding.stop()
     after = recorder.after(killed)
     landed = next((s.t_s - killed for s in after if -s.position_ned[2] < 0.05), None)
     disarmed = next((s.t_s - killed for s in after if not s.armed), None)
