@@ -178,7 +178,7 @@ def test_a_killed_service_leaves_px4_landing_not_climbing_then_a_new_mission_swi
     assert loss.landed_after_s is not None and loss.landed_after_s <= 5.0
     assert loss.max_height_m <= loss.herding_height_m + 0.3, (
         f"PX4 climbed to {loss.max_height_m:.2f} m as its LAND took over: seen in about one SITL flight in twelve, "
-        "cause not found (docs/px4.md, offboard loss)")
+        "PX4's own position target rises at the switch (docs/px4.md, offboard loss)")
     assert loss.disarmed_after_s is not None  # PX4's land detector had a live position to go by
     assert stuck_in == "OFFBOARD" and shown == "OFFBOARD"  # PX4 went back to the user's mode, disarmed
     assert any("switching it to Hold before arming" in e for e in events), events
