@@ -195,6 +195,9 @@ def lab_parameters() -> dict[str, float]:
         "NAV_RCL_ACT": 3,  # RC lost: land
         "COM_RCL_EXCEPT": 4,  # RC loss alone does not end offboard (the service flies; the pilot takes over by switch)
         "MPC_XY_VEL_MAX": 2.0,  # m/s: the herding controller never asks for more
+        # m/s^3 (PX4: 4): an auto mode (the offboard-loss LAND) that takes over a moving herder turns its
+        # trajectory down sooner; with 4 PX4's own target rose up to 0.35 m first (docs/px4.md)
+        "MPC_JERK_AUTO": 8.0,
     }
 
 

@@ -150,8 +150,8 @@ def test_a_killed_service_leaves_px4_landing_not_climbing_then_a_new_mission_swi
 
     Without the relay the mocap dies with the service: PX4 then lands on an estimate nothing feeds, goes on
     blind, and stays armed on the floor until the mocap comes back (docs/lab-setup.md, "When the ground
-    station dies"). With or without it, about one flight in twelve climbs more than 0.3 m as LAND takes
-    over (docs/px4.md): this test fails then, and says so."""
+    station dies"). With PX4's default MPC_JERK_AUTO about one flight in twelve climbed more than 0.3 m as
+    LAND took over; the lab set's 8 m/s^3 is meant to stop that (docs/px4.md): this test says so if not."""
     async def body(px4: Px4Stack):
         loss = await kill_service_mid_herding(px4)
         px4.service = await px4.start_service()
@@ -177,8 +177,8 @@ def test_a_killed_service_leaves_px4_landing_not_climbing_then_a_new_mission_swi
     assert "LAND" in modes and "RTL" not in modes, modes
     assert loss.landed_after_s is not None and loss.landed_after_s <= 5.0
     assert loss.max_height_m <= loss.herding_height_m + 0.3, (
-        f"PX4 climbed to {loss.max_height_m:.2f} m as its LAND took over: seen in about one SITL flight in twelve, "
-        "PX4's own position target rises at the switch (docs/px4.md, offboard loss)")
+        f"PX4 climbed to {loss.max_height_m:.2f} m as its LAND took over, its own target rising at the switch: "
+        "seen in one SITL flight in twelve with MPC_JERK_AUTO 4, none in 12 with 8 (docs/px4.md, offboard loss)")
     assert loss.disarmed_after_s is not None  # PX4's land detector had a live position to go by
     assert stuck_in == "OFFBOARD" and shown == "OFFBOARD"  # PX4 went back to the user's mode, disarmed
     assert any("switching it to Hold before arming" in e for e in events), events
