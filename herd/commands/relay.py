@@ -3,7 +3,7 @@
 PX4 flying on mocap has no other position source. When the service forwards the pose itself and then
 crashes, PX4's offboard-loss LAND descends on an estimate that nothing feeds, then blind, and stays armed
 on the floor until the mocap comes back (docs/px4.md). With the relay running, PX4 lands on a live
-estimate and disarms by itself: 5.9-8.1 s after the kill in 24 of 24 SITL flights.
+estimate and disarms by itself: 5.7-8.1 s after the kill in 25 of 25 SITL flights.
 
 It reads the mocap with the service's own NatNet client and settings and forwards with the service's own
 loop (:class:`gcs.forwarding.MocapForwarder`), over the profile's ``vehicle.relay_url``: a MAVLink link
@@ -24,6 +24,8 @@ import typer
 
 if TYPE_CHECKING:
     from gcs.config import ServiceSettings, VehicleLinkSettings
+
+RETRY_S = 2.0  # between attempts to reach the vehicle (as the service retries)
 
 
 class RelayProfile(str, Enum):
@@ -60,7 +62,7 @@ def relay(
 
 async def _relay(settings: "ServiceSettings", link_settings: "VehicleLinkSettings", body: str,
                  report_period_s: float) -> None:
-    from gcs.forwarding import MocapForwarder
+    from gcs.forwarding import FORWARD_STALE_AFTER_S, MocapForwarder
     from gcs.link import VehicleLink, VehicleLinkError
     from telemetry.mocap.client import MocapClient
 
@@ -79,8 +81,10 @@ async def _relay(settings: "ServiceSettings", link_settings: "VehicleLinkSetting
                 await link.connect()
                 break
             except VehicleLinkError as exc:
-                typer.echo(f"herd relay: {exc}; retrying", err=True)
+                typer.echo(f"herd relay: {exc}; retrying in {RETRY_S:g} s", err=True)
                 await link.close()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), RETRY_S)  # a URL that cannot open fails at once
                 if stop.is_set():
                     return
         typer.echo(f"herd relay: forwarding {body!r} from NatNet {settings.active.mocap.server_host}:"
@@ -93,7 +97,7 @@ async def _relay(settings: "ServiceSettings", link_settings: "VehicleLinkSetting
                 await asyncio.wait_for(stop.wait(), report_period_s)
             now = time.monotonic()
             rate = (forwarder.forwarded - last_count) / (now - last_s)
-            tracked = body in mocap.bodies and not mocap.body(body).is_stale(now, 0.1)
+            tracked = body in mocap.bodies and not mocap.body(body).is_stale(now, FORWARD_STALE_AFTER_S)
             typer.echo(f"herd relay: {forwarder.forwarded} poses forwarded, {rate:.0f} Hz; {body} "
                        f"{'tracked' if tracked else 'NOT TRACKED'}; vehicle link "
                        f"{'up' if link.state.connected else 'LOST'}", err=True)
