@@ -26,7 +26,7 @@ from .costs import CostParams
 from .errors import PlanningError, require
 from .grid import Grid, Obstacle
 from .herder_room import HerderRoom
-from .scenario import Scenario
+from .scenario import DEFAULT_FLIGHT_HEIGHT_M, Scenario
 from .trajectory import Trajectory
 
 # The herder's track is checked at this many points of the curve (it keeps a margin over the disturbance
@@ -39,7 +39,7 @@ END_BLEND_M = 1.0  # the exact start and goal replace their cells' centres over 
 class HerderParams:
     standoff_m: float = 0.55
     disturbance_radius_m: float = 0.8
-    flight_height_m: float = 1.0
+    flight_height_m: float = DEFAULT_FLIGHT_HEIGHT_M
     # Where the herder stands behind the target: nearest while pushing hardest (the controller's
     # min_standoff_m) to farthest while waiting before the push (its approach_far_m / max_standoff_m).
     standoff_min_m: float = 0.44

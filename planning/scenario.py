@@ -57,9 +57,17 @@ class CostSpec(_Strict):
     herder_gain: float = Field(default=4.0, ge=0, description="Peak of the herder-room penalty.")
 
 
+# The herding height: the lowest the reference study's figures cover (0.6-1.5 m). Lower, the jet lands
+# closer under the herder's tilt and sooner, and its gusts reach less far: on the tuning layouts 0.6 m
+# against 1.0 m completed more runs and moved sheets in half as many, on both physics profiles
+# (docs/herding-physics.md, "The herding height").
+DEFAULT_FLIGHT_HEIGHT_M = 0.6
+
+
 class HerderSpec(_Strict):
     name: str = Field(default="herder", min_length=1)
-    flight_height_m: float = Field(default=1.0, gt=0, le=10)
+    flight_height_m: float = Field(default=DEFAULT_FLIGHT_HEIGHT_M, gt=0, le=10,
+                                   description="Herding height of the rotors over the floor.")
     standoff_m: float = Field(default=0.55, gt=0, le=5, description="Herder distance behind the target.")
     disturbance_radius_m: float = Field(
         default=0.8, gt=0, le=5, description="An untargeted sheet closer than this to the herder moves."

@@ -89,15 +89,15 @@ def test_each_sheet_is_drawn_from_its_layout_and_name_not_its_place_in_the_list(
 
 def _hover_rms(physics: str, seeds, seconds: float = 60.0) -> tuple[list[float], list[float]]:
     sc = thesis()
-    start = np.array([0.5, 5.5])
-    hold = Setpoint(np.array([start[0], start[1], -1.0]))
+    start, height = np.array([0.5, 5.5]), sc.herder.flight_height_m  # the model starts it at that height
+    hold = Setpoint(np.array([start[0], start[1], -height]))
     xy, z = [], []
     for seed in seeds:
         run = run_model(sc, lambda obs: hold, seed=seed, duration_s=seconds, physics=physics, herder_start_ne=start)
         settled = run.time_s >= 5.0
         e = run.herder_position_ned[settled, :2] - start
         xy.append(float(np.sqrt(np.mean(np.sum(e * e, axis=1)))))
-        z.append(float(np.sqrt(np.mean((run.herder_position_ned[settled, 2] + 1.0) ** 2))))
+        z.append(float(np.sqrt(np.mean((run.herder_position_ned[settled, 2] + height) ** 2))))
     return xy, z
 
 

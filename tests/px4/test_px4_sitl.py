@@ -29,6 +29,7 @@ from support.px4 import (
     ServeProcess,
     TruthRecorder,
     kill_service_mid_herding,
+    load_scenario,
     px4_installation,
     run_in_private_netns,
 )
@@ -93,7 +94,8 @@ def test_the_thesis_experiment_herded_through_px4(tmp_path):
           f"RMS {score.rms_error_m:.3f} m, "
           f"largest untargeted displacement {score.max_sheet_displacement_m:.3f} m, PX4 real time x{rtf:.2f}")
     # every step of a lab mission ran on PX4: take-off, offboard, herding, landing
-    assert phases[:3] == ["preflight", "arming and climbing to 1 m", "positioning"], phases
+    height_m = load_scenario().herder.flight_height_m
+    assert phases[:3] == ["preflight", f"arming and climbing to {height_m:g} m", "positioning"], phases
     # the last phase: "done", or a failsafe's reason with how the vehicle came down ("...; landed and disarmed")
     assert any(p.startswith("herding for") for p in phases), (phases, world_warnings)
     assert phases[-1] == "done" or phases[-1].startswith(outcome.reason), (phases[-1], outcome)
