@@ -6,11 +6,13 @@ world and the service in its ``sitl`` profile, on forwarded mocap with Motive-li
 
     herding    the thesis experiment, N seeds: outcome, RMS, untargeted sheets' largest displacement;
                peer: the same missions flown against the project's simulated vehicle (``herd demo``'s)
-    hold       a hover point held in offboard: error RMS (truth - setpoint); goal 5 cm
+    hold       a hover point held in offboard at the default herding height (``--height-m``): error RMS
+               (truth - setpoint); goal 5 cm
     tracking   a moving setpoint as the herding law sends it (a 0.5 m, 4 s sine across the arena, position
                with velocity feed-forward, acceleration folded in at MPC_XY_VEL_P_ACC): error RMS, gain and
                delay of the response, the residual; peer: the project's simulated vehicle (sim/quadrotor.py)
-    takeoff    MIS_TAKEOFF_ALT = 1 m: when and where PX4 leaves TAKEOFF, the height after
+    takeoff    MIS_TAKEOFF_ALT = the default herding height (0.6 m; ``--height-m``): when and where PX4
+               leaves TAKEOFF, the height after
     loss       ``herd serve`` SIGKILLed mid-herding: PX4's modes, time to land, highest point;
                with the lab's failsafe parameters and, for comparison, with PX4's defaults
 
@@ -32,6 +34,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import numpy as np  # noqa: E402
+
+from planning.scenario import DEFAULT_FLIGHT_HEIGHT_M  # noqa: E402
 
 from support.px4 import (  # noqa: E402
     HOW_TO_GET_PX4,
@@ -110,9 +114,9 @@ def _peer_rms(seeds: list[int], work: Path) -> list[float]:
     return out
 
 
-def hold(installation: Path, work: Path) -> bool:
+def hold(installation: Path, work: Path, height_m: float) -> bool:
     async def measure(stack):
-        return await hold_position(stack), stack.real_time_factor
+        return await hold_position(stack, height_m), stack.real_time_factor
     held, rtf = _flight_on_control_loop(installation, work / "hold", measure)
     errors, setpoint = held.errors, held.setpoint
     rms_axes = np.sqrt((errors ** 2).mean(axis=0))
@@ -231,24 +235,24 @@ def tracking(installation: Path, work: Path) -> bool:
     return True
 
 
-def takeoff(installation: Path, work: Path) -> bool:
+def takeoff(installation: Path, work: Path, height_m: float) -> bool:
     from support.px4 import TruthRecorder
 
-    async def climb_to_1_m(stack):
+    async def climb(stack):
         link = stack.service.link
         recorder = TruthRecorder(stack)
         async with recorder:
             await link.arm()
             t0 = time.monotonic()
-            await link.takeoff(1.0)
+            await link.takeoff(height_m)
             await asyncio.sleep(15.0)
         await link.land()
         return recorder, t0
-    recorder, t0 = _flight_on_control_loop(installation, work / "takeoff", climb_to_1_m)
+    recorder, t0 = _flight_on_control_loop(installation, work / "takeoff", climb)
     changes = recorder.mode_changes(t0)
     climb = next((i for i, s in enumerate(changes) if s.mode == "TAKEOFF"), None)
     hold = None if climb is None else next((s for s in changes[climb:] if s.mode == "HOLD"), None)
-    print("take-off to 1 m: " + ", ".join(f"{s.mode} at +{s.t_s - t0:.2f} s, {-s.position_ned[2]:.2f} m"
+    print(f"take-off to {height_m:g} m: " + ", ".join(f"{s.mode} at +{s.t_s - t0:.2f} s, {-s.position_ned[2]:.2f} m"
                                           for s in changes))
     if hold is not None:
         for dt in (2.0, 5.0, 10.0):
@@ -284,6 +288,8 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE",
                         help="a PX4 parameter on top of the lab's and the SIH herder's, for the herding flights")
+    parser.add_argument("--height-m", type=float, default=DEFAULT_FLIGHT_HEIGHT_M,
+                        help="takeoff and hold: the height (default: the default herding height)")
     parser.add_argument("--no-peer", action="store_true", help="herding: skip the simulated vehicle's flights")
     parser.add_argument("--load", type=int, default=0, help="CPU-bound processes running beside the flights")
     parser.add_argument("--work", type=Path, default=None, help="where PX4's console and the data go")
@@ -304,9 +310,9 @@ def main() -> int:
     ok = True
     try:
         if "takeoff" in args.what:
-            ok &= takeoff(installation, work)
+            ok &= takeoff(installation, work, args.height_m)
         if "hold" in args.what:
-            ok &= hold(installation, work)
+            ok &= hold(installation, work, args.height_m)
         if "tracking" in args.what:
             ok &= tracking(installation, work)
         if "loss" in args.what:

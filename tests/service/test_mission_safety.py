@@ -40,13 +40,15 @@ async def test_a_takeoff_that_stops_short_of_the_height_is_done_and_offboard_fli
     sim, ports = sim_factory()
     sim.call(sim.runner.vehicle.stop_takeoff_short, 0.14, reports_done)
     service = await service_factory(ports)
-    record = await service.start_mission(MissionRequest(load_scenario()))
+    scenario = load_scenario()
+    record = await service.start_mission(MissionRequest(scenario))
     await wait_for(lambda: record.phase == Phase.HERDING or record.task.done(), 40, "herding to start")
     assert record.phase == Phase.HERDING, record.outcome
     done = next(e.message for e in record.recorder.events if e.message.startswith("take-off done"))
     print(f"\n{done}")
     assert ("PX4 reported" if reports_done else "settled within 0.3 m") in done
-    await wait_for(lambda: abs(-service.link.state.position_ned[2] - 1.0) < 0.05, 10, "the exact height")
+    height_m = scenario.herder.flight_height_m
+    await wait_for(lambda: abs(-service.link.state.position_ned[2] - height_m) < 0.05, 10, "the exact height")
     record.mission.emergency_land()
     await asyncio.wait_for(record.task, 40)
 
