@@ -33,7 +33,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gcs.keep_out import Disks, brake_towards_xy, filter_setpoint_xy, nearest_outside, nearest_outside_xy
+from gcs.keep_out import (
+    Disks,
+    brake_inside_xy,
+    brake_towards_xy,
+    filter_setpoint_xy,
+    nearest_outside,
+    nearest_outside_xy,
+)
 from planning.errors import PlanningError
 from planning.route import Bounds, Disk, route
 from planning.trajectory import Trajectory
@@ -556,6 +563,9 @@ class HerdingController:
         # on the point the law would like: the reference brakes before a disk, so the vehicle that lags
         # it does not overshoot in, and is projected out of any disk as the last word.
         braked = brake_towards_xy(*previous_ref_p, *ref_v, keep_out, g.keep_out_brake_m_s2)
+        b = self.route_bounds  # and before the flight volume's walls, where the geofence would stop it short
+        braked = brake_inside_xy(*previous_ref_p, *braked, b.x_min_m, b.y_min_m, b.x_max_m, b.y_max_m,
+                                 g.keep_out_brake_m_s2)
         if braked != ref_v:
             ref_p, ref_v, acc = _redo_step(previous_ref_p, ref_v, acc, braked, dt)
         x, y_ref, vx, vy = filter_setpoint_xy(*ref_p, *ref_v, keep_out)

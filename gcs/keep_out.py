@@ -132,6 +132,20 @@ def brake_towards_xy(x: float, y: float, vx: float, vy: float, disks: Disks,
     return vx, vy
 
 
+def brake_inside_xy(x: float, y: float, vx: float, vy: float, x_min_m: float, y_min_m: float, x_max_m: float,
+                    y_max_m: float, max_decel_m_s2: float) -> tuple[float, float]:
+    """(vx, vy) with the component towards each side of the rectangle (the flight volume's walls) limited
+    to what can stop on it, as :func:`brake_towards_xy` does for a disk; a point on or beyond a side keeps
+    no velocity outwards. The geofence clamps the setpoint's position only: a herder swinging round a
+    target at 1.8 m/s against a clamped setpoint overshot the volume by 0.37 m (model mission)."""
+    def limited(v: float, gap_m: float) -> float:  # v > 0 points at a side gap_m away
+        return min(v, math.sqrt(2.0 * max_decel_m_s2 * max(gap_m, 0.0)))
+
+    vx = limited(vx, x_max_m - x) if vx > 0.0 else -limited(-vx, x - x_min_m)
+    vy = limited(vy, y_max_m - y) if vy > 0.0 else -limited(-vy, y - y_min_m)
+    return vx, vy
+
+
 def nearest_outside(point_xy, centres_xy, radii_m) -> np.ndarray:
     """The nearest point to ``point_xy`` that lies outside every disk (centre, radius): :func:`nearest_outside_xy`."""
     return np.array(nearest_outside_xy(*_xy(point_xy), disks_of(centres_xy, radii_m)))

@@ -6,8 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs.controller import ControllerGains, HerdingController
-from gcs.keep_out import filter_setpoint, nearest_outside
+from gcs.keep_out import brake_inside_xy, filter_setpoint, nearest_outside
 from planning.curves import bezier
+from planning.route import Bounds
 from planning.trajectory import Trajectory
 
 coordinate = st.floats(-3.0, 3.0, allow_nan=False)
@@ -66,4 +67,46 @@ def test_the_controllers_reference_never_enters_a_keep_out_disk_and_leaves_one_i
     for k, (tx, ty, vx, vy) in enumerate(ticks):
         state, cmd = ctl.update(state, 0.02 * k, np.array([tx, ty]), np.array([vx, vy]), herder, sheets)
         assert np.all(_distances(cmd.position_ned[:2], sheets) >= radius - 1e-9)
+        herder = cmd.position_ned[:2]
+
+
+WALLS = (0.0, 0.0, 2.0, 6.0)  # x_min, y_min, x_max, y_max
+speed = st.floats(-3.0, 3.0, allow_nan=False)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.floats(-0.5, 2.5), st.floats(-0.5, 6.5), speed, speed, st.floats(0.2, 3.0))
+def test_the_braked_velocity_can_stop_at_every_wall_and_never_points_out_from_one(x, y, vx, vy, decel):
+    bx, by = brake_inside_xy(x, y, vx, vy, *WALLS, decel)
+    x_min, y_min, x_max, y_max = WALLS
+    for v, braked, low_gap, high_gap in ((vx, bx, x - x_min, x_max - x), (vy, by, y - y_min, y_max - y)):
+        gap = high_gap if v > 0 else low_gap
+        assert abs(braked) <= abs(v) + 1e-12 and braked * v >= 0  # only ever slowed, never turned
+        assert abs(braked) <= np.sqrt(2.0 * decel * max(gap, 0.0)) + 1e-9  # it can stop on that wall
+        if gap > 0 and v * v <= 2.0 * decel * gap:
+            assert braked == v  # far enough, or slow enough: untouched
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(st.floats(-2.0, 4.0), st.floats(-1.0, 7.0)), st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
+       st.tuples(st.floats(0.0, 2.0), st.floats(0.0, 6.0)))
+def test_the_controllers_reference_stays_inside_the_flight_volume_it_is_given(target, drift, herder0):
+    """A target that drifts out past the walls (so the law wants the herder out there too): the reference
+    brakes before each wall instead of being stopped at it (a vehicle that lags it would overshoot), and
+    never lies beyond one by more than a step's rounding."""
+    ctl = HerdingController(_straight(), flight_height_m=1.0, gains=ControllerGains(),
+                            route_bounds=Bounds(*WALLS))
+    state = ctl.initial_state()
+    herder = np.array(herder0)
+    x_min, y_min, x_max, y_max = WALLS
+    decel = ControllerGains().keep_out_brake_m_s2
+    for k in range(150):
+        p = np.array(target) + 0.02 * k * np.array(drift)
+        state, cmd = ctl.update(state, 0.02 * k, p, np.array(drift), herder, [])
+        x, y = cmd.position_ned[:2]
+        assert x_min - 1e-3 <= x <= x_max + 1e-3 and y_min - 1e-3 <= y <= y_max + 1e-3, (k, x, y)
+        (rx, ry), (vx, vy) = state.reference_xy, state.reference_velocity_xy
+        for v, gap in ((vx, x_max - rx if vx > 0 else rx - x_min), (vy, y_max - ry if vy > 0 else ry - y_min)):
+            # one step's travel of slack: the brake looks at where the step began
+            assert abs(v) <= np.sqrt(2.0 * decel * max(gap + abs(v) * 0.02, 0.0)) + 1e-6, (k, v, gap)
         herder = cmd.position_ned[:2]
