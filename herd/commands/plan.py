@@ -33,8 +33,9 @@ def describe_plan(plan: Plan) -> str:
         f"  curve clearance {cc.min_distance_m:.3f} m (d_corr {cc.required_m} m) at {cc.obstacle}",
     ]
     if hc is not None:
-        lines.append(f"  herder clearance {hc.min_distance_m:.3f} m (disturbance radius {hc.required_m} m) "
-                     f"at {hc.obstacle}, t = {hc.at_t_s:.1f} s: {'ok' if hc.ok else 'TOO CLOSE'}")
+        lines.append(f"  herder clearance {hc.min_distance_m:.3f} m (required {hc.required_m:.2f} m: the disturbance "
+                     f"radius and the plan's margin) at {hc.obstacle}, t = {hc.at_t_s:.1f} s: "
+                     f"{'ok' if hc.ok else 'TOO CLOSE'}")
     lines.append("  timings " + ", ".join(f"{k} {v:.2f}" for k, v in plan.timings_ms.items()))
     lines += [f"  warning: {w}" for w in plan.warnings]
     return "\n".join(lines)
