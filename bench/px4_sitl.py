@@ -238,7 +238,7 @@ def tracking(installation: Path, work: Path) -> bool:
 def takeoff(installation: Path, work: Path, height_m: float) -> bool:
     from support.px4 import TruthRecorder
 
-    async def climb(stack):
+    async def take_off(stack):
         link = stack.service.link
         recorder = TruthRecorder(stack)
         async with recorder:
@@ -248,7 +248,7 @@ def takeoff(installation: Path, work: Path, height_m: float) -> bool:
             await asyncio.sleep(15.0)
         await link.land()
         return recorder, t0
-    recorder, t0 = _flight_on_control_loop(installation, work / "takeoff", climb)
+    recorder, t0 = _flight_on_control_loop(installation, work / "takeoff", take_off)
     changes = recorder.mode_changes(t0)
     climb = next((i for i, s in enumerate(changes) if s.mode == "TAKEOFF"), None)
     hold = None if climb is None else next((s for s in changes[climb:] if s.mode == "HOLD"), None)
